@@ -1,0 +1,139 @@
+"""Where every quantity lives in the env's flat buffers, and the parameter block.
+
+Four flat buffers hold everything (few kernel arguments, since each costs a launch
+overhead): `fs` float32 state, `is_` int32 state and outputs, `fo` float32 outputs,
+`bo` uint8 flags. A region `name` of per-world shape `shape` occupies a contiguous
+block of `W * prod(shape)` elements, so `buffer[off:off + W*size].view(W, *shape)` is a
+contiguous zero-copy view. Offsets and sizes reach the kernels in the int32 block `ip`,
+float parameters in the float64 block `fp`; their slots are the `IP_*`/`FP_*` constants.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tirelay.config import NFZ_MODES, RelayConfig
+
+# ---- int parameter slots -------------------------------------------------
+_IP_NAMES = [
+    "N", "M", "K", "C", "D", "S", "OBS_NFZ", "MODE", "MAX_STEPS", "SPAWN_TRIES", "SEED",
+    "K_LO", "K_HI",
+]
+# float parameter slots (order = RelayConfig field names)
+FP_FIELDS = [
+    "area_m", "uav_altitude_m", "move_max", "power_min_dbm", "power_max_dbm", "uav_speed_scale",
+    "nfz_r_min", "nfz_r_max", "gp_max_speed", "gp_turn_prob", "freq_ghz", "sigma_ag_db",
+    "sigma_aa_db", "g_ant_db", "rssi_th_dbm", "rssi_scale_db", "link_threshold", "battery_mah",
+    "e_hover_mah", "k_move_mah_per_m", "k_comm_mah_per_w", "d_safe_ag_m", "d_max_ag_m",
+    "hover_eps", "d_safe_uu_m", "d_max_uu_m", "w_dist", "w_comm", "w_explore", "w_energy",
+    "w_nfz", "w_hover", "w_uav",
+]
+FP = {name: i for i, name in enumerate(FP_FIELDS)}
+
+N_ACC = 12  # accumulators: return, 7 terms, coverage, connectivity, energy, nfz violations
+
+# (buffer, name, per-world shape as a function of dims)
+_REGIONS = [
+    # float32 state
+    ("fs", "uav_pos", lambda d: (d["N"], 2)),
+    ("fs", "battery_mah", lambda d: (d["N"],)),
+    ("fs", "power_dbm", lambda d: (d["N"],)),
+    ("fs", "gp_pos", lambda d: (d["M"], 2)),
+    ("fs", "gp_vel", lambda d: (d["M"], 2)),
+    ("fs", "gp_speed", lambda d: (d["M"],)),
+    ("fs", "nfz", lambda d: (d["K"], 3)),
+    ("fs", "acc", lambda d: (N_ACC,)),
+    # int32 state, scratch and outputs
+    ("is_", "nfz_count", lambda d: ()),
+    ("is_", "t", lambda d: ()),
+    ("is_", "episode", lambda d: ()),
+    ("is_", "explore", lambda d: (d["C"], d["C"])),
+    ("is_", "scratch_active", lambda d: (d["N"],)),
+    ("is_", "scratch_label", lambda d: (d["N"],)),
+    ("is_", "scratch_taken", lambda d: (d["K"],)),
+    ("is_", "scratch_gpmask", lambda d: (d["M"],)),
+    ("is_", "live_uavs", lambda d: ()),
+    ("is_", "nfz_violations", lambda d: ()),
+    ("is_", "episode_length", lambda d: ()),
+    # float32 outputs
+    ("fo", "obs", lambda d: (d["N"], d["D"])),
+    ("fo", "state", lambda d: (d["S"],)),
+    ("fo", "reward", lambda d: ()),
+    ("fo", "r_dist", lambda d: ()),
+    ("fo", "r_comm", lambda d: ()),
+    ("fo", "r_explore", lambda d: ()),
+    ("fo", "p_energy", lambda d: ()),
+    ("fo", "p_nfz", lambda d: ()),
+    ("fo", "p_hover", lambda d: ()),
+    ("fo", "r_uav", lambda d: ()),
+    ("fo", "coverage", lambda d: ()),
+    ("fo", "connectivity", lambda d: ()),
+    ("fo", "energy_mah", lambda d: ()),
+    ("fo", "power_out", lambda d: (d["N"],)),
+    ("fo", "p_ug", lambda d: (d["N"], d["M"])),
+    ("fo", "p_uu", lambda d: (d["N"], d["N"])),
+    ("fo", "final_obs", lambda d: (d["N"], d["D"])),
+    ("fo", "final_state", lambda d: (d["S"],)),
+    ("fo", "episode_return", lambda d: ()),
+    ("fo", "episode_terms", lambda d: (7,)),
+    ("fo", "episode_coverage", lambda d: ()),
+    ("fo", "episode_connectivity", lambda d: ()),
+    ("fo", "episode_energy_mah", lambda d: ()),
+    ("fo", "episode_nfz_violations", lambda d: ()),
+    # uint8 flags
+    ("bo", "alive", lambda d: (d["N"],)),
+    ("bo", "alive_out", lambda d: (d["N"],)),
+    ("bo", "terminated", lambda d: (d["N"],)),
+    ("bo", "truncated", lambda d: ()),
+    ("bo", "done", lambda d: ()),
+    ("bo", "link_ug", lambda d: (d["N"], d["M"])),
+    ("bo", "link_uu", lambda d: (d["N"], d["N"])),
+    ("bo", "covered", lambda d: (d["M"],)),
+]
+REGION_NAMES = [r[1] for r in _REGIONS]
+IP_NAMES = _IP_NAMES + ["W"] + [f"OFF_{n.upper()}" for n in REGION_NAMES]
+IP = {name: i for i, name in enumerate(IP_NAMES)}
+
+# Flat index limit: Taichi ndarray indices are int32 here.
+_MAX_INDEX = 2**31 - 1
+
+
+@dataclass
+class Layout:
+    """Offsets of every region for one config and batch size `num_worlds`."""
+
+    config: RelayConfig
+    num_worlds: int
+    sizes: dict[str, int] = field(default_factory=dict)  # buffer -> total elements
+    regions: dict[str, tuple[str, int, tuple[int, ...]]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        c, W = self.config, self.num_worlds
+        self.dims = {"N": c.n_uavs, "M": c.n_ground, "K": c.k_max, "C": c.explore_cells,
+                     "D": c.obs_dim, "S": c.state_dim}
+        self.sizes = {"fs": 0, "is_": 0, "fo": 0, "bo": 0}
+        for buf, name, shape_fn in _REGIONS:
+            shape = tuple(shape_fn(self.dims))
+            self.regions[name] = (buf, self.sizes[buf], shape)
+            self.sizes[buf] += W * max(1, math.prod(shape)) if shape else W
+        for buf, n in self.sizes.items():
+            if n > _MAX_INDEX:
+                raise ValueError(f"{W} worlds of this config need {n} elements in buffer {buf!r}, "
+                                 f"above the int32 index limit; use fewer worlds")
+
+    def int_params(self, seed: int) -> np.ndarray:
+        c = self.config
+        lo, hi = c.nfz_range
+        vals = {**self.dims, "OBS_NFZ": c.obs_nfz, "MODE": NFZ_MODES.index(c.nfz_mode),
+                "MAX_STEPS": c.max_steps, "SPAWN_TRIES": c.spawn_tries,
+                "SEED": int(np.uint32(seed & 0xFFFFFFFF).view(np.int32)), "K_LO": lo, "K_HI": hi,
+                "W": self.num_worlds}
+        for name in REGION_NAMES:
+            vals[f"OFF_{name.upper()}"] = self.regions[name][1]
+        return np.array([vals[n] for n in IP_NAMES], dtype=np.int32)
+
+    def float_params(self) -> np.ndarray:
+        return np.array([float(getattr(self.config, n)) for n in FP_FIELDS], dtype=np.float64)

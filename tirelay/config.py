@@ -1,0 +1,328 @@
+"""RelayConfig: every parameter of the relay world (MODEL.md), typed, documented, validated.
+
+One source of truth for defaults: the kernels, the NumPy reference and the learners all
+read them from here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+# Kernel limits: per-world scratch (links, components, NFZ selection) is sized for these.
+MAX_UAVS = 16
+MAX_GROUND = 64
+MAX_NFZ = 32
+MAX_OBS_NFZ = 8
+MAX_EXPLORE_CELLS = 64
+MAX_STEPS_LIMIT = 1_000_000
+
+NFZ_MODES = ("penalty", "block", "destroy")
+
+
+@dataclass(frozen=True)
+class RelayConfig:
+    """The relay world. Positions are in map units (the unit square); see MODEL.md."""
+
+    # --- sizes (MODEL §1) ---
+    n_uavs: int = 3
+    """N, UAV agents per world (1..16)."""
+    n_ground: int = 5
+    """M, ground platforms per world (1..64)."""
+    n_nfz: int | tuple[int, int] = 3
+    """K, no-fly zones per world; a (lo, hi) pair draws K uniformly per world and episode (0..32)."""
+    nfz_mode: str = "penalty"
+    """'penalty': entering is penalised; 'block': moves ending inside are cancelled; 'destroy': the UAV is lost."""
+    max_steps: int = 200
+    """Episode length; the world is truncated after this many steps."""
+
+    # --- geometry and time ---
+    area_m: float = 10_000.0
+    """Metres in one map unit."""
+    uav_altitude_m: float = 150.0
+    """UAV flight altitude (GPs are on the ground)."""
+    dt_s: float = 20.0
+    """Seconds per step (informational: speeds are given per step)."""
+
+    # --- actions (MODEL §2) ---
+    move_max: float = 0.1
+    """Bound of a_x, a_y: actions lie in [-move_max, move_max]."""
+    power_min_dbm: float = 0.0
+    """Lower bound of the transmit-power action a_p."""
+    power_max_dbm: float = 50.0
+    """Upper bound of the transmit-power action a_p."""
+    uav_speed_scale: float = 0.5
+    """Displacement per step is uav_speed_scale * (a_x, a_y) map units."""
+    check_actions: bool = True
+    """Raise on non-finite actions (costs one reduction per step)."""
+
+    # --- no-fly zones (MODEL §3) ---
+    nfz_r_min: float = 0.05
+    """Smallest NFZ radius (map units)."""
+    nfz_r_max: float = 0.12
+    """Largest NFZ radius (map units, at most 0.5)."""
+    spawn_tries: int = 16
+    """Candidates per UAV when spawning outside every NFZ; the first is used if all fall inside."""
+
+    # --- ground platforms (MODEL §4) ---
+    gp_max_speed: float = 0.005
+    """GP speed is uniform in [0, gp_max_speed] map units per step."""
+    gp_turn_prob: float = 0.05
+    """Per-step probability that a GP draws a new heading."""
+
+    # --- communication (MODEL §5) ---
+    freq_ghz: float = 2.4
+    sigma_ag_db: float = 6.0
+    """Log-normal shadowing std, air-ground links."""
+    sigma_aa_db: float = 3.0
+    """Log-normal shadowing std, air-air links."""
+    g_ant_db: float = 3.0
+    """Antenna gain added to every link budget."""
+    rssi_th_dbm: float = -75.0
+    """RSSI at which the link probability is 0.5."""
+    rssi_scale_db: float = 4.0
+    """Width of the logistic link-probability curve."""
+    link_threshold: float = 0.5
+    """A link is established when its probability is at least this."""
+
+    # --- energy (MODEL §6) ---
+    battery_mah: float = 4000.0
+    """E_cap, battery capacity."""
+    e_hover_mah: float = 4.0
+    """Energy per step to stay airborne."""
+    k_move_mah_per_m: float = 0.004
+    """Energy per metre flown."""
+    k_comm_mah_per_w: float = 1.0
+    """Energy per watt of transmit power per step."""
+
+    # --- reward (MODEL §7) ---
+    d_safe_ag_m: float = 100.0
+    d_max_ag_m: float = 3000.0
+    explore_cells: int = 20
+    """The explore grid is explore_cells x explore_cells per world (1..64)."""
+    hover_eps: float = 0.001
+    """A UAV that moves less than this (map units) is hovering."""
+    d_safe_uu_m: float = 200.0
+    d_max_uu_m: float = 4000.0
+    w_dist: float = 1.0
+    w_comm: float = 2.0
+    w_explore: float = 0.5
+    w_energy: float = 0.5
+    w_nfz: float = 2.0
+    w_hover: float = 0.2
+    w_uav: float = 0.5
+
+    # --- observations (MODEL §9) ---
+    obs_nfz: int = 4
+    """Nearest NFZs in each UAV's observation (0..8)."""
+
+    def __post_init__(self) -> None:
+        # Normalise n_nfz from TOML lists / CLI strings to int or (lo, hi).
+        k = self.n_nfz
+        if isinstance(k, list):
+            k = tuple(k)
+        if isinstance(k, tuple):
+            if len(k) != 2:
+                raise ValueError(f"n_nfz must be an int or a (lo, hi) pair, got {self.n_nfz!r}")
+            k = (int(k[0]), int(k[1]))
+            if k[0] == k[1]:
+                k = k[0]
+        object.__setattr__(self, "n_nfz", k)
+        self.validate()
+
+    # ------------------------------------------------------------------ derived
+    @property
+    def nfz_range(self) -> tuple[int, int]:
+        """(lo, hi) number of NFZs per world."""
+        return self.n_nfz if isinstance(self.n_nfz, tuple) else (self.n_nfz, self.n_nfz)
+
+    @property
+    def k_max(self) -> int:
+        return self.nfz_range[1]
+
+    @property
+    def obs_dim(self) -> int:
+        n, m = self.n_uavs, self.n_ground
+        return 5 + 3 * m + 3 * (n - 1) + 4 * self.obs_nfz
+
+    @property
+    def state_dim(self) -> int:
+        n, m, k = self.n_uavs, self.n_ground, self.k_max
+        return 2 * n + 2 * m + 3 * k + m + 2 * n + k + 1
+
+    @property
+    def action_low(self) -> tuple[float, float, float]:
+        return (-self.move_max, -self.move_max, self.power_min_dbm)
+
+    @property
+    def action_high(self) -> tuple[float, float, float]:
+        return (self.move_max, self.move_max, self.power_max_dbm)
+
+    @property
+    def energy_budget_mah(self) -> float:
+        """Per-step energy that empties the battery exactly at max_steps."""
+        return self.battery_mah / self.max_steps
+
+    # --------------------------------------------------------------- validation
+    def validate(self) -> None:
+        def need(ok: bool, msg: str) -> None:
+            if not ok:
+                raise ValueError(msg)
+
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool):
+                continue
+            if isinstance(v, float):
+                need(math.isfinite(v), f"{f.name} must be finite, got {v}")
+
+        def int_in(name: str, lo: int, hi: int) -> None:
+            v = getattr(self, name)
+            need(isinstance(v, int) and not isinstance(v, bool), f"{name} must be an integer, got {v!r}")
+            need(v >= lo, f"{name} must be >= {lo}, got {v}")
+            need(v <= hi, f"{name} must be <= {hi} (kernel limit), got {v}")
+
+        int_in("n_uavs", 1, MAX_UAVS)
+        int_in("n_ground", 1, MAX_GROUND)
+        int_in("max_steps", 1, MAX_STEPS_LIMIT)
+        int_in("explore_cells", 1, MAX_EXPLORE_CELLS)
+        int_in("obs_nfz", 0, MAX_OBS_NFZ)
+        int_in("spawn_tries", 1, 64)
+        lo, hi = self.nfz_range
+        need(0 <= lo, f"n_nfz must be >= 0, got {self.n_nfz}")
+        need(lo <= hi, f"n_nfz range must have lo <= hi, got {self.n_nfz}")
+        need(hi <= MAX_NFZ, f"n_nfz must be <= {MAX_NFZ} (kernel limit), got {self.n_nfz}")
+        need(self.nfz_mode in NFZ_MODES, f"nfz_mode must be one of {NFZ_MODES}, got {self.nfz_mode!r}")
+
+        def positive(*names: str) -> None:
+            for name in names:
+                v = getattr(self, name)
+                need(v > 0, f"{name} must be > 0, got {v}")
+
+        def non_negative(*names: str) -> None:
+            for name in names:
+                v = getattr(self, name)
+                need(v >= 0, f"{name} must be >= 0, got {v}")
+
+        positive("area_m", "dt_s", "move_max", "uav_speed_scale", "freq_ghz", "rssi_scale_db", "battery_mah")
+        non_negative("uav_altitude_m", "gp_max_speed", "sigma_ag_db", "sigma_aa_db", "e_hover_mah",
+                     "k_move_mah_per_m", "k_comm_mah_per_w", "hover_eps", "d_safe_ag_m", "d_safe_uu_m")
+        need(self.power_min_dbm < self.power_max_dbm,
+             f"power range is inverted: power_min_dbm={self.power_min_dbm} >= power_max_dbm={self.power_max_dbm}")
+        need(0 < self.nfz_r_min <= self.nfz_r_max,
+             f"NFZ radii must satisfy 0 < nfz_r_min <= nfz_r_max, got {self.nfz_r_min} .. {self.nfz_r_max}")
+        need(self.nfz_r_max <= 0.5,
+             f"nfz_r_max must be <= 0.5 map units (a zone larger than the map), got {self.nfz_r_max}")
+        need(self.d_safe_ag_m < self.d_max_ag_m,
+             f"distance range is inverted: d_safe_ag_m={self.d_safe_ag_m} >= d_max_ag_m={self.d_max_ag_m}")
+        need(self.d_safe_uu_m < self.d_max_uu_m,
+             f"distance range is inverted: d_safe_uu_m={self.d_safe_uu_m} >= d_max_uu_m={self.d_max_uu_m}")
+        need(self.gp_max_speed <= 0.5, f"gp_max_speed must be <= 0.5 map units per step, got {self.gp_max_speed}")
+        need(0.0 <= self.gp_turn_prob <= 1.0, f"gp_turn_prob must be in [0, 1], got {self.gp_turn_prob}")
+        need(0.0 < self.link_threshold < 1.0, f"link_threshold must be in (0, 1), got {self.link_threshold}")
+
+    # ------------------------------------------------------------- conversions
+    def replace(self, **changes: Any) -> "RelayConfig":
+        """A copy with some fields changed (validated); unknown names fail loudly."""
+        known = {f.name for f in fields(self)}
+        unknown = sorted(set(changes) - known)
+        if unknown:
+            raise ValueError(f"unknown RelayConfig field(s) {unknown}; known fields: {sorted(known)}")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        if isinstance(self.n_nfz, tuple):
+            d["n_nfz"] = list(self.n_nfz)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "RelayConfig":
+        return cls().replace(**{k: _coerce(k, v) for k, v in data.items()})
+
+    def to_toml(self, path: str | Path | None = None) -> str:
+        """The config as TOML text; also written to `path` (atomically) if given."""
+        import tomli_w
+
+        text = "# tirelay RelayConfig\n" + tomli_w.dumps(self.to_dict())
+        if path is not None:
+            from tirelay.io import atomic_write_text
+
+            atomic_write_text(Path(path), text)
+        return text
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "RelayConfig":
+        """Read a config from a TOML file. Missing fields keep their defaults.
+
+        The fields may stand at top level or in an `[env]` table.
+        """
+        p = Path(path)
+        if not p.exists():
+            raise FileNotFoundError(f"config file not found: {p}")
+        return cls.from_toml_text(p.read_text(), source=str(p))
+
+    @classmethod
+    def from_toml_text(cls, text: str, source: str = "<text>") -> "RelayConfig":
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as e:
+            raise ValueError(f"config {source} is not valid TOML: {e}") from None
+        if isinstance(data.get("env"), dict):
+            data = data["env"]
+        return cls.from_dict(data)
+
+    def with_overrides(self, assignments: list[str]) -> "RelayConfig":
+        """Apply CLI-style `key=value` strings (values parsed as TOML, bare words as strings)."""
+        changes: dict[str, Any] = {}
+        for a in assignments:
+            if "=" not in a:
+                raise ValueError(f"--set expects key=value, got {a!r}")
+            key, raw = a.split("=", 1)
+            key = key.strip()
+            changes[key] = _coerce(key, _parse_value(raw.strip()))
+        return self.replace(**changes)
+
+
+_FIELD_TYPES = {f.name: f.type for f in fields(RelayConfig)}
+
+
+def _parse_value(raw: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        return raw  # a bare word such as nfz_mode=block
+
+
+def _coerce(key: str, value: Any) -> Any:
+    """Ints where floats are expected are fine; anything else of the wrong type is an error."""
+    t = _FIELD_TYPES.get(key)
+    if t is None:
+        return value  # replace() reports the unknown name
+    if t == "float" and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if t == "float" and not isinstance(value, float):
+        raise ValueError(f"{key} must be a number, got {value!r}")
+    if t == "int" and not (isinstance(value, int) and not isinstance(value, bool)):
+        raise ValueError(f"{key} must be an integer, got {value!r}")
+    if t == "bool" and not isinstance(value, bool):
+        raise ValueError(f"{key} must be true or false, got {value!r}")
+    if t == "str" and not isinstance(value, str):
+        raise ValueError(f"{key} must be a string, got {value!r}")
+    if key == "n_nfz":
+        if isinstance(value, list):
+            value = tuple(value)
+        ok = (isinstance(value, int) and not isinstance(value, bool)) or (
+            isinstance(value, tuple) and len(value) == 2 and all(isinstance(x, int) for x in value))
+        if not ok:
+            raise ValueError(f"n_nfz must be an int or a [lo, hi] pair of ints, got {value!r}")
+    return value

@@ -1,0 +1,128 @@
+"""RelayEnv: W relay worlds stepped by Taichi kernels on torch tensors (zero-copy)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from tirelay.config import RelayConfig
+from tirelay.kernels.layout import Layout
+from tirelay.kernels.runtime import ensure_taichi
+from tirelay.types import FINAL_KEYS, TERM_NAMES, StepResult
+
+# Below this many worlds one thread steps them all: a parallel launch costs ~120 us here.
+SERIAL_BELOW = 32
+
+_INFO_REGIONS = (*TERM_NAMES, "coverage", "connectivity", "energy_mah", "live_uavs",
+                 "nfz_violations", "p_ug", "p_uu", "link_ug", "link_uu", "covered", "done",
+                 *FINAL_KEYS)
+
+
+def check_actions(actions: torch.Tensor, num_worlds: int, n_uavs: int, check_finite: bool) -> None:
+    """Shape and finiteness of a (W, N, 3) action batch, with errors that name the culprit."""
+    want = (num_worlds, n_uavs, 3)
+    if not isinstance(actions, torch.Tensor):
+        raise TypeError(f"actions must be a torch.Tensor of shape {want}, got {type(actions).__name__}")
+    if tuple(actions.shape) != want:
+        raise ValueError(f"actions must have shape (W, N, 3) = {want}, got {tuple(actions.shape)}")
+    if check_finite and not bool(torch.isfinite(actions).all()):
+        bad = (~torch.isfinite(actions)).any(dim=2).nonzero()[0].tolist()
+        w, i = bad
+        vals = [float(v) for v in actions[w, i]]
+        raise ValueError(f"actions[{w}, {i}] is not finite: {vals} (world {w}, agent uav_{i}); "
+                         "pass finite values or set check_actions=False")
+
+
+class RelayEnv:
+    """`num_worlds` independent relay worlds, stepped together.
+
+    All returned tensors are views of buffers the env owns and **overwrites on the next
+    `step`/`reset`**: clone what you keep. `step(actions)` takes a `(W, N, 3)` float32
+    tensor in the paper's units (a_x, a_y in [-0.1, 0.1], a_p in [0, 50] dBm by default;
+    values outside are clipped).
+
+    arch="cuda" with CUDA tensors is supported by the code but untested here (no GPU).
+    """
+
+    def __init__(self, config: RelayConfig | None = None, num_worlds: int = 1, seed: int = 0,
+                 arch: str = "cpu") -> None:
+        self.config = config = config if config is not None else RelayConfig()
+        if not isinstance(config, RelayConfig):
+            raise TypeError(f"config must be a RelayConfig, got {type(config).__name__}")
+        if not isinstance(num_worlds, (int, np.integer)) or num_worlds < 1:
+            raise ValueError(f"num_worlds must be an integer >= 1, got {num_worlds!r}")
+        self.num_worlds = W = int(num_worlds)
+        self.arch = arch
+        ensure_taichi(arch)
+        from tirelay.kernels import world  # compiled lazily, after Taichi is initialised
+
+        self._kernels = world
+        self.device = torch.device("cuda" if arch == "cuda" else "cpu")
+        self.layout = Layout(config, W)
+        dtypes = {"fs": torch.float32, "is_": torch.int32, "fo": torch.float32, "bo": torch.uint8}
+        self._buf = {b: torch.zeros(n, dtype=dtypes[b], device=self.device) for b, n in self.layout.sizes.items()}
+        self._fp = torch.from_numpy(self.layout.float_params()).to(self.device)
+        self._serial = W < SERIAL_BELOW
+        self.obs_dim, self.state_dim = config.obs_dim, config.state_dim
+        self._views = {name: self._view(name) for name in self.layout.regions}
+        v = self._views
+        self.info = {name: v[name] for name in _INFO_REGIONS}
+        self.info["alive"] = v["alive_out"]
+        self.info["power_dbm"] = v["power_out"]
+        self.info["final_obs"] = v["final_obs"]
+        self._result = StepResult(v["obs"], v["state"], v["reward"], v["terminated"], v["truncated"], self.info)
+        self.seed = 0
+        self.reset(seed=seed)
+
+    def _view(self, name: str) -> torch.Tensor:
+        buf, off, shape = self.layout.regions[name]
+        n = self.num_worlds * (int(np.prod(shape)) if shape else 1)
+        t = self._buf[buf][off:off + n].view(self.num_worlds, *shape)
+        return t.view(torch.bool) if buf == "bo" else t
+
+    # ------------------------------------------------------------------ API
+    def reset(self, seed: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Reset every world. With a seed: episode counters restart at 0; without: +1.
+        Returns (obs (W, N, obs_dim), state (W, state_dim)), reused buffers."""
+        if seed is not None:
+            self.seed = int(seed)
+            self._ip = torch.from_numpy(self.layout.int_params(self.seed)).to(self.device)
+            self._views["episode"].zero_()
+        else:
+            self._views["episode"].add_(1)
+        self._kernels.reset_kernel(*self._args(), self._serial)
+        return self._result.obs, self._result.state
+
+    def step(self, actions: torch.Tensor) -> StepResult:
+        """Advance every world one step; finished worlds reset in the same step."""
+        check_actions(actions, self.num_worlds, self.config.n_uavs, self.config.check_actions)
+        if actions.dtype != torch.float32 or not actions.is_contiguous() or actions.device != self.device:
+            actions = actions.to(device=self.device, dtype=torch.float32).contiguous()
+        if actions.requires_grad:
+            actions = actions.detach()  # Taichi would allocate a .grad for it
+        self._kernels.step_kernel(actions, *self._args(), self._serial)
+        return self._result
+
+    def _args(self):
+        b = self._buf
+        return b["fs"], b["is_"], b["fo"], b["bo"], self._fp, self._ip
+
+    # ------------------------------------------------------- state (views)
+    @property
+    def action_low(self) -> torch.Tensor:
+        return torch.tensor(self.config.action_low, dtype=torch.float32)
+
+    @property
+    def action_high(self) -> torch.Tensor:
+        return torch.tensor(self.config.action_high, dtype=torch.float32)
+
+    def __getattr__(self, name: str):
+        # uav_pos, battery_mah, alive, power_dbm, gp_pos, gp_vel, gp_speed, nfz,
+        # nfz_count, explore, t, episode: live views of the current state
+        if name in _STATE_VIEWS and "_views" in self.__dict__:
+            return self.__dict__["_views"][name]
+        raise AttributeError(f"{type(self).__name__!r} has no attribute {name!r}")
+
+
+_STATE_VIEWS = ("uav_pos", "battery_mah", "alive", "power_dbm", "gp_pos", "gp_vel", "gp_speed",
+                "nfz", "nfz_count", "explore", "t", "episode")

@@ -1,0 +1,151 @@
+"""Built-in policies: the floor any learner must beat.
+
+A policy is called with an env (`RelayEnv` or `ReferenceEnv`: both expose the state views
+`uav_pos`, `gp_pos`, `nfz`, `nfz_count`, `alive`, `t`) and returns a `(W, N, 3)` float32
+action batch in the paper's units. The heuristic reads the true world state (it is a
+centralised engineer's baseline, not a decentralised policy).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from tirelay.config import RelayConfig
+
+POLICIES = ("random", "hover", "heuristic")
+
+
+class RandomPolicy:
+    """Uniform actions over the whole action box."""
+
+    def __init__(self, config: RelayConfig, seed: int = 0) -> None:
+        self.low = torch.tensor(config.action_low, dtype=torch.float32)
+        self.high = torch.tensor(config.action_high, dtype=torch.float32)
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def __call__(self, env) -> torch.Tensor:
+        u = torch.rand((env.num_worlds, env.config.n_uavs, 3), generator=self.gen)
+        return self.low + u * (self.high - self.low)
+
+
+class HoverPolicy:
+    """Stay where spawned, transmitting at a fixed moderate power."""
+
+    def __init__(self, config: RelayConfig, seed: int = 0, power_dbm: float = 35.0) -> None:
+        self.power_dbm = min(max(power_dbm, config.power_min_dbm), config.power_max_dbm)
+
+    def __call__(self, env) -> torch.Tensor:
+        a = torch.zeros((env.num_worlds, env.config.n_uavs, 3))
+        a[..., 2] = self.power_dbm
+        return a
+
+
+class HeuristicPolicy:
+    """What a relay engineer would write by hand.
+
+    - Placement: one k-means step over the GPs, seeded with the UAVs' own positions, so
+      each UAV serves the GPs nearest to it; a UAV that serves none moves to the middle of
+      the others, as a relay. Targets are pulled toward the swarm's centre by `cohesion`
+      so UAV-UAV links hold.
+    - Motion: straight to the target at full speed; near it, a small orbit (a step just
+      over `hover_eps`) avoids the hover penalty for almost no energy.
+    - NFZs: a planned position inside a zone (plus a margin) is pushed out to its rim.
+    - Power: the link budget for the farthest served GP (or nearest UAV neighbour) plus
+      a fading margin, so nearby clusters cost little energy; capped at what the
+      battery can sustain until the episode's end.
+    """
+
+    def __init__(self, config: RelayConfig, seed: int = 0, cohesion: float = 0.15,
+                 margin_db: float = 6.0, nfz_margin: float = 0.01, kmeans_iters: int = 3) -> None:
+        self.c = config
+        self.cohesion = cohesion
+        self.margin_db = margin_db
+        self.nfz_margin = nfz_margin
+        self.kmeans_iters = kmeans_iters
+
+    def _budget_power(self, d_m: torch.Tensor) -> torch.Tensor:
+        """Power (dBm) that puts a link of distance d_m at rssi_th + margin."""
+        c = self.c
+        fspl = 20 * torch.log10(d_m.clamp_min(1.0) / 1000) + 20 * math.log10(c.freq_ghz) + 92.45
+        p = c.rssi_th_dbm + self.margin_db + fspl - c.g_ant_db
+        return p.clamp(c.power_min_dbm, c.power_max_dbm)
+
+    def __call__(self, env) -> torch.Tensor:
+        c = self.c
+        uav = env.uav_pos.detach().to("cpu", torch.float32)  # (W, N, 2)
+        gp = env.gp_pos.detach().to("cpu", torch.float32)  # (W, M, 2)
+        alive = env.alive.detach().to("cpu")  # (W, N)
+        W, N, _ = uav.shape
+        big = torch.tensor(1e6)
+
+        # k-means over GPs, centroids seeded by (live) UAV positions
+        cent = uav.clone()
+        for _ in range(self.kmeans_iters):
+            d = torch.cdist(gp, cent)  # (W, M, N)
+            d = torch.where(alive[:, None, :], d, big)
+            assign = d.argmin(dim=2)  # (W, M)
+            onehot = torch.nn.functional.one_hot(assign, N).float()  # (W, M, N)
+            count = onehot.sum(1)  # (W, N)
+            served = torch.einsum("wmn,wmd->wnd", onehot, gp) / count.clamp_min(1)[..., None]
+            live_f = alive.float()[..., None]
+            centre = (served * (count[..., None] > 0) * live_f).sum(1) / ((count > 0) & alive).float().sum(1).clamp_min(1)[..., None]
+            cent = torch.where(count[..., None] > 0, served, centre[:, None, :])
+        swarm_centre = (cent * alive.float()[..., None]).sum(1, keepdim=True) / alive.float().sum(1).clamp_min(1)[:, None, None]
+        target = cent + self.cohesion * (swarm_centre - cent)
+
+        # step toward the target; orbit when there
+        scale = c.uav_speed_scale
+        delta = target - uav
+        max_step = c.move_max * scale
+        dist = delta.norm(dim=2, keepdim=True)
+        step = delta * torch.clamp(max_step / dist.clamp_min(1e-9), max=1.0)
+        orbit_r = 1.2 * c.hover_eps
+        t = env.t.detach().to("cpu").float()[:, None]
+        angle = 2.0 * t + torch.arange(N, dtype=torch.float32)[None, :]
+        orbit = torch.stack([torch.cos(angle), torch.sin(angle)], dim=2) * orbit_r
+        step = torch.where(dist < 2 * orbit_r, orbit, step)
+        q = (uav + step).clamp(0.0, 1.0)
+
+        # keep out of NFZs: push the planned position onto the zone's rim (+ margin)
+        nfz = env.nfz.detach().to("cpu", torch.float32)  # (W, K, 3)
+        K = nfz.shape[1]
+        if K:
+            present = torch.arange(K)[None, :] < env.nfz_count.detach().to("cpu")[:, None]  # (W, K)
+            for _ in range(2):
+                rel = q[:, :, None, :] - nfz[:, None, :, :2]  # (W, N, K, 2)
+                r = nfz[:, None, :, 2] + self.nfz_margin
+                d = rel.norm(dim=3).clamp_min(1e-9)
+                inside = (d < r) & present[:, None, :]
+                push = rel / d[..., None] * (r - d)[..., None] * inside[..., None]
+                q = (q + push.sum(2)).clamp(0.0, 1.0)
+        move = ((q - uav) / scale).clamp(-c.move_max, c.move_max)
+
+        # power from the link budget of the hardest link this UAV must hold
+        gp_d = torch.cdist(uav, gp) * c.area_m  # (W, N, M)
+        gp_d = torch.sqrt(gp_d**2 + c.uav_altitude_m**2)
+        served_mask = torch.nn.functional.one_hot(torch.where(alive[:, None, :], torch.cdist(gp, uav), big).argmin(2), N).transpose(1, 2).bool()
+        far_gp = torch.where(served_mask, gp_d, torch.zeros_like(gp_d)).amax(2)  # (W, N)
+        uu = torch.cdist(uav, uav) * c.area_m
+        uu = torch.where(torch.eye(N, dtype=torch.bool)[None] | ~alive[:, None, :], big, uu)
+        near_uav = uu.amin(2) if N > 1 else torch.zeros(W, N)
+        need = torch.maximum(far_gp, torch.where(near_uav < big, near_uav, torch.zeros_like(near_uav)))
+        power = self._budget_power(need)
+        # never spend faster than the battery can sustain until the episode ends
+        steps_left = (c.max_steps - env.t.detach().to("cpu").float()).clamp_min(1.0)[:, None]
+        moved_m = (q - uav).norm(dim=2) * c.area_m
+        spare = env.battery_mah.detach().to("cpu") / steps_left - c.e_hover_mah - c.k_move_mah_per_m * moved_m
+        sustainable = 10 * torch.log10(spare.clamp_min(1e-6) * 1000 / max(c.k_comm_mah_per_w, 1e-9))
+        power = torch.minimum(power, sustainable).clamp(c.power_min_dbm, c.power_max_dbm)
+        return torch.cat([move, power[..., None]], dim=2)
+
+
+def make_policy(name: str, config: RelayConfig, seed: int = 0, **kwargs):
+    if name == "random":
+        return RandomPolicy(config, seed)
+    if name == "hover":
+        return HoverPolicy(config, seed, **kwargs)
+    if name == "heuristic":
+        return HeuristicPolicy(config, seed, **kwargs)
+    raise ValueError(f"unknown policy {name!r}; choose one of {POLICIES}")

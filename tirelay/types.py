@@ -1,0 +1,58 @@
+"""What both environments (Taichi `RelayEnv`, NumPy `ReferenceEnv`) return, shape by shape."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+
+# The seven reward terms, unweighted, in the order used everywhere (MODEL §7).
+TERM_NAMES = ("r_dist", "r_comm", "r_explore", "p_energy", "p_nfz", "p_hover", "r_uav")
+
+# info keys and what they hold (W worlds, N UAVs, M GPs).
+INFO_DOC = {
+    # this step, per world (for done worlds: the old episode's last step)
+    "r_dist": "(W,) float32", "r_comm": "(W,) float32", "r_explore": "(W,) float32",
+    "p_energy": "(W,) float32", "p_nfz": "(W,) float32", "p_hover": "(W,) float32",
+    "r_uav": "(W,) float32",
+    "coverage": "(W,) float32, fraction of GPs covered",
+    "connectivity": "(W,) float32, fraction of GP pairs joined through UAV relays",
+    "energy_mah": "(W,) float32, energy spent by all UAVs this step",
+    "live_uavs": "(W,) int32, UAVs alive after the step",
+    "nfz_violations": "(W,) int32, UAVs inside a zone this step",
+    "alive": "(W, N) bool, after the step (before autoreset)",
+    "power_dbm": "(W, N) float32, transmit power used this step",
+    "p_ug": "(W, N, M) float32, UAV-GP link probabilities",
+    "p_uu": "(W, N, N) float32, UAV-UAV pair probabilities (symmetric, 0 diagonal)",
+    "link_ug": "(W, N, M) bool, established UAV-GP links",
+    "link_uu": "(W, N, N) bool, established UAV-UAV links",
+    "covered": "(W, M) bool",
+    "done": "(W,) bool, the world finished an episode and was reset in this step",
+    # valid only where done
+    "final_obs": "(W, N, obs_dim) float32, last observation of the finished episode",
+    "final_state": "(W, state_dim) float32",
+    "episode_return": "(W,) float32",
+    "episode_length": "(W,) int32",
+    "episode_terms": "(W, 7) float32, per-term sums over the episode (TERM_NAMES order)",
+    "episode_coverage": "(W,) float32, mean coverage over the episode",
+    "episode_connectivity": "(W,) float32, mean relay connectivity over the episode",
+    "episode_energy_mah": "(W,) float32, energy spent over the episode",
+    "episode_nfz_violations": "(W,) float32, UAV-steps inside a zone over the episode",
+}
+
+# keys whose values are meaningful only where info["done"] is True
+FINAL_KEYS = ("final_obs", "final_state", "episode_return", "episode_length", "episode_terms",
+              "episode_coverage", "episode_connectivity", "episode_energy_mah",
+              "episode_nfz_violations")
+
+
+class StepResult(NamedTuple):
+    """One batched step. obs: (W, N, obs_dim) float32; state: (W, state_dim) float32;
+    reward: (W,) float32; terminated: (W, N) bool; truncated: (W,) bool; info: see INFO_DOC."""
+
+    obs: torch.Tensor
+    state: torch.Tensor
+    reward: torch.Tensor
+    terminated: torch.Tensor
+    truncated: torch.Tensor
+    info: dict[str, torch.Tensor]
