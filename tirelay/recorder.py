@@ -1,0 +1,90 @@
+"""Record, for a chosen few worlds, everything a renderer needs per step."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from tirelay.types import StepResult
+
+FRAME_KEYS = ("t", "uav_pos", "alive", "battery_frac", "power_dbm", "gp_pos", "covered", "p_ug",
+              "p_uu", "link_ug", "link_uu", "nfz", "nfz_count", "explore", "reward", "coverage",
+              "connectivity", "energy_mah", "done")
+
+
+class Recorder:
+    """Captures frames of `worlds` from an env (RelayEnv or ReferenceEnv).
+
+    Call `capture(state)` with the state `reset()` returned, and `capture(result)` with
+    each `step()`'s result. A frame
+    shows the world after the step; for a world that finished in that step it shows the
+    episode's last state (taken from `final_state`), not the new episode's first.
+    `frames[k][name]` is a numpy array with a leading (len(worlds),) axis.
+    """
+
+    def __init__(self, env, worlds: list[int] | None = None) -> None:
+        W = env.num_worlds
+        self.worlds = list(range(min(4, W))) if worlds is None else [int(w) for w in worlds]
+        bad = [w for w in self.worlds if not 0 <= w < W]
+        if bad or not self.worlds:
+            raise ValueError(f"worlds to record must be in [0, {W}), got {worlds}")
+        self.env = env
+        self.config = env.config
+        self.frames: list[dict[str, np.ndarray]] = []
+        self._idx = torch.tensor(self.worlds)
+
+    def _pick(self, x: torch.Tensor) -> np.ndarray:
+        return x.index_select(0, self._idx.to(x.device)).cpu().numpy().copy()
+
+    def capture(self, result) -> None:
+        env, c = self.env, self.config
+        N, M, K = c.n_uavs, c.n_ground, c.k_max
+        is_step = isinstance(result, StepResult)
+        state = self._pick(result.state if is_step else result)
+        frame: dict[str, np.ndarray] = {}
+        if is_step:
+            info = result.info
+            done = self._pick(info["done"])
+            final = self._pick(info["final_state"])
+            state = np.where(done[:, None], final, state)
+            frame.update(reward=self._pick(result.reward), coverage=self._pick(info["coverage"]),
+                         connectivity=self._pick(info["connectivity"]), energy_mah=self._pick(info["energy_mah"]),
+                         power_dbm=self._pick(info["power_dbm"]), covered=self._pick(info["covered"]),
+                         p_ug=self._pick(info["p_ug"]), p_uu=self._pick(info["p_uu"]),
+                         link_ug=self._pick(info["link_ug"]), link_uu=self._pick(info["link_uu"]), done=done)
+        else:
+            n = len(self.worlds)
+            frame.update(reward=np.zeros(n, np.float32), coverage=np.zeros(n, np.float32),
+                         connectivity=np.zeros(n, np.float32), energy_mah=np.zeros(n, np.float32),
+                         power_dbm=self._pick(env.power_dbm), covered=np.zeros((n, M), bool),
+                         p_ug=np.zeros((n, N, M), np.float32), p_uu=np.zeros((n, N, N), np.float32),
+                         link_ug=np.zeros((n, N, M), bool), link_uu=np.zeros((n, N, N), bool),
+                         done=np.zeros(n, bool))
+        # unpack the global state (layout: docs/model-notes.md)
+        o = 0
+        frame["uav_pos"] = state[:, o:o + 2 * N].reshape(-1, N, 2); o += 2 * N
+        frame["gp_pos"] = state[:, o:o + 2 * M].reshape(-1, M, 2); o += 2 * M
+        frame["nfz"] = state[:, o:o + 3 * K].reshape(-1, K, 3); o += 3 * K
+        o += M  # covered flags (taken from info above)
+        frame["battery_frac"] = state[:, o:o + N]; o += N
+        frame["alive"] = state[:, o:o + N] > 0.5; o += N
+        frame["nfz_count"] = (state[:, o:o + K] > 0.5).sum(1).astype(np.int32); o += K
+        frame["t"] = np.rint(state[:, o] * c.max_steps).astype(np.int32)
+        frame["explore"] = self._pick(env.explore)
+        self.frames.append(frame)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """All frames stacked: name -> (T, len(worlds), ...)."""
+        return {k: np.stack([f[k] for f in self.frames]) for k in FRAME_KEYS}
+
+    def save(self, path: str | Path) -> None:
+        """Write an .npz (atomically) with the frames and the config TOML."""
+        from tirelay.io import atomic_write_bytes
+
+        buf = io.BytesIO()
+        np.savez_compressed(buf, worlds=np.array(self.worlds), config_toml=np.array(self.config.to_toml()),
+                            **self.arrays())
+        atomic_write_bytes(Path(path), buf.getvalue())
