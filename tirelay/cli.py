@@ -60,6 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     _add_config_args(p)
     _add_json_arg(p)
+    p.set_defaults(func=_cmd_rollout)
 
     p = sub.add_parser("calibrate", help="link probability vs distance, and the built-in policies' returns",
                        description="Evidence that the task is not degenerate: the link-probability curve "
@@ -69,6 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     _add_config_args(p)
     _add_json_arg(p)
+    p.set_defaults(func=_cmd_calibrate)
 
     p = sub.add_parser("bench", help="benchmarks (env)", description="Throughput benchmarks.")
     bsub = p.add_subparsers(dest="target", metavar="TARGET")
@@ -82,35 +84,62 @@ def build_parser() -> argparse.ArgumentParser:
                    help="skip the (slow) NumPy reference above this many worlds")
     _add_config_args(b)
     _add_json_arg(b)
+    b.set_defaults(func=_cmd_bench_env)
+    parser._bench_parser = p
+    _register_extensions(sub, bsub)
     return parser
+
+
+# Modules that add commands: each has register(sub, bench_sub) adding parsers with
+# set_defaults(func=...), where func(args) -> exit code.
+EXTENSIONS = ("tirelay.render_cli", "tirelay.train.cli")
+
+
+def _register_extensions(sub, bench_sub) -> None:
+    import importlib
+
+    for name in EXTENSIONS:
+        try:
+            mod = importlib.import_module(name)
+        except ModuleNotFoundError as e:
+            if e.name == name:
+                continue  # not built yet
+            raise
+        mod.register(sub, bench_sub)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.command is None:
-        parser.print_help()
+    if getattr(args, "func", None) is None:
+        if args.command == "bench":
+            parser._bench_parser.print_help()
+        else:
+            parser.print_help()
         return 2
     try:
-        if args.command == "rollout":
-            from tirelay.commands import cmd_rollout
-
-            return cmd_rollout(args, load_config(args))
-        if args.command == "calibrate":
-            from tirelay.commands import cmd_calibrate
-
-            return cmd_calibrate(args, load_config(args))
-        if args.command == "bench":
-            if args.target != "env":
-                parser.parse_args(["bench", "--help"])
-            from tirelay.bench import cmd_bench_env
-
-            return cmd_bench_env(args, load_config(args))
+        return int(args.func(args) or 0)
     except (ValueError, FileNotFoundError) as e:
         print(f"tirelay {args.command}: error: {e}", file=sys.stderr)
         return 2
-    parser.print_help()
-    return 2
+
+
+def _cmd_rollout(args):
+    from tirelay.commands import cmd_rollout
+
+    return cmd_rollout(args, load_config(args))
+
+
+def _cmd_calibrate(args):
+    from tirelay.commands import cmd_calibrate
+
+    return cmd_calibrate(args, load_config(args))
+
+
+def _cmd_bench_env(args):
+    from tirelay.bench import cmd_bench_env
+
+    return cmd_bench_env(args, load_config(args))
 
 
 if __name__ == "__main__":
