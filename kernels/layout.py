@@ -19,7 +19,7 @@ from tirelay.config import NFZ_MODES, RelayConfig
 
 # ---- int parameter slots -------------------------------------------------
 _IP_NAMES = [
-    "N", "M", "K", "C", "D", "S", "OBS_NFZ", "MODE", "MAX_STEPS", "SPAWN_TRIES", "SEED",
+    "N", "M", "K", "C", "D", "S", "OBS_NFZ", "MODE", "MAX_STEPS", "SPAWN_TRIES",
     "K_LO", "K_HI",
 ]
 # float parameter slots (order = RelayConfig field names)
@@ -47,6 +47,8 @@ _REGIONS = [
     ("fs", "nfz", lambda d: (d["K"], 3)),
     ("fs", "acc", lambda d: (N_ACC,)),
     # int32 state, scratch and outputs
+    ("is_", "seed", lambda d: ()),
+    ("is_", "world_id", lambda d: ()),
     ("is_", "nfz_count", lambda d: ()),
     ("is_", "t", lambda d: ()),
     ("is_", "episode", lambda d: ()),
@@ -124,12 +126,12 @@ class Layout:
                 raise ValueError(f"{W} worlds of this config need {n} elements in buffer {buf!r}, "
                                  f"above the int32 index limit; use fewer worlds")
 
-    def int_params(self, seed: int) -> np.ndarray:
+    def int_params(self) -> np.ndarray:
         c = self.config
         lo, hi = c.nfz_range
         vals = {**self.dims, "OBS_NFZ": c.obs_nfz, "MODE": NFZ_MODES.index(c.nfz_mode),
                 "MAX_STEPS": c.max_steps, "SPAWN_TRIES": c.spawn_tries,
-                "SEED": int(np.uint32(seed & 0xFFFFFFFF).view(np.int32)), "K_LO": lo, "K_HI": hi,
+                "K_LO": lo, "K_HI": hi,
                 "W": self.num_worlds}
         for name in REGION_NAMES:
             vals[f"OFF_{name.upper()}"] = self.regions[name][1]

@@ -18,7 +18,7 @@ INF = 1e300
 
 # int slots, as compile-time constants
 I_N, I_M, I_K, I_C, I_D, I_S = IP["N"], IP["M"], IP["K"], IP["C"], IP["D"], IP["S"]
-I_OBS_NFZ, I_MODE, I_MAX_STEPS, I_TRIES, I_SEED = IP["OBS_NFZ"], IP["MODE"], IP["MAX_STEPS"], IP["SPAWN_TRIES"], IP["SEED"]
+I_OBS_NFZ, I_MODE, I_MAX_STEPS, I_TRIES = IP["OBS_NFZ"], IP["MODE"], IP["MAX_STEPS"], IP["SPAWN_TRIES"]
 I_K_LO, I_K_HI = IP["K_LO"], IP["K_HI"]
 O = {name[4:].lower(): idx for name, idx in IP.items() if name.startswith("OFF_")}
 
@@ -50,7 +50,7 @@ def nfz_inside(fs: ti.template(), ip: ti.template(), w, n_zones, x, y) -> ti.i32
 @ti.func
 def reset_world(w, fs: ti.template(), is_: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template()):
     N, M, K, C = ip[I_N], ip[I_M], ip[I_K], ip[I_C]
-    key = world_key(ip[I_SEED], w, is_[ip[O["episode"]] + w], 0)
+    key = world_key(is_[ip[O["seed"]] + w], is_[ip[O["world_id"]] + w], is_[ip[O["episode"]] + w], 0)
     lo, hi = ip[I_K_LO], ip[I_K_HI]
     n_zones = lo
     if hi > lo:
@@ -415,7 +415,7 @@ def cell_of(x, y, C) -> ti.i32:
 def step_world(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template()):
     N = ip[I_N]
     t = is_[ip[O["t"]] + w]
-    key = world_key(ip[I_SEED], w, is_[ip[O["episode"]] + w], t + 1)
+    key = world_key(is_[ip[O["seed"]] + w], is_[ip[O["world_id"]] + w], is_[ip[O["episode"]] + w], t + 1)
     n_zones = is_[ip[O["nfz_count"]] + w]
 
     n_alive0, n_inside, n_hover, energy = move_uavs(w, act, fs, is_, fo, bo, fp, ip, n_zones)

@@ -125,3 +125,17 @@ def test_same_seed_same_results_and_other_seed_other_results():
     assert all(torch.equal(x, y) for x, y in zip(out[0], out[1]))
     assert not torch.equal(out[0][0], out[2][0])
     assert not torch.equal(runs[0].gp_pos, runs[2].gp_pos)
+
+
+def test_replica_block_of_a_population_equals_its_solo_run():
+    cfg = RelayConfig(max_steps=20)
+    pop, solo = RelayEnv(cfg, 3 * 4, seed=[7, 8, 9]), RelayEnv(cfg, 4, seed=8)
+    ref = ReferenceEnv(cfg, 3 * 4, seed=[7, 8, 9])
+    gen = torch.Generator().manual_seed(2)
+    for _ in range(25):
+        a = random_actions(gen, 12, cfg.n_uavs, cfg)
+        rp, rs, rr = pop.step(a), solo.step(a[4:8].clone()), ref.step(a)
+        assert torch.equal(rp.obs[4:8], rs.obs)
+        assert torch.equal(rp.reward[4:8], rs.reward)
+        assert_same("population obs", rp.obs, rr.obs)
+    assert not torch.equal(pop.gp_pos[0:4], pop.gp_pos[4:8])

@@ -8,6 +8,7 @@ import torch
 from tirelay.config import RelayConfig
 from tirelay.kernels.layout import Layout
 from tirelay.kernels.runtime import ensure_taichi
+from tirelay.rng import world_seeds
 from tirelay.types import FINAL_KEYS, TERM_NAMES, StepResult
 
 # Below this many worlds one thread steps them all: a parallel launch costs ~120 us here.
@@ -44,7 +45,7 @@ class RelayEnv:
     arch="cuda" with CUDA tensors is supported by the code but untested here (no GPU).
     """
 
-    def __init__(self, config: RelayConfig | None = None, num_worlds: int = 1, seed: int = 0,
+    def __init__(self, config: RelayConfig | None = None, num_worlds: int = 1, seed: int | list[int] = 0,
                  arch: str = "cpu") -> None:
         self.config = config = config if config is not None else RelayConfig()
         if not isinstance(config, RelayConfig):
@@ -62,6 +63,7 @@ class RelayEnv:
         dtypes = {"fs": torch.float32, "is_": torch.int32, "fo": torch.float32, "bo": torch.uint8}
         self._buf = {b: torch.zeros(n, dtype=dtypes[b], device=self.device) for b, n in self.layout.sizes.items()}
         self._fp = torch.from_numpy(self.layout.float_params()).to(self.device)
+        self._ip = torch.from_numpy(self.layout.int_params()).to(self.device)
         self._serial = W < SERIAL_BELOW
         self.obs_dim, self.state_dim = config.obs_dim, config.state_dim
         self._views = {name: self._view(name) for name in self.layout.regions}
@@ -81,12 +83,15 @@ class RelayEnv:
         return t.view(torch.bool) if buf == "bo" else t
 
     # ------------------------------------------------------------------ API
-    def reset(self, seed: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def reset(self, seed: int | list[int] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Reset every world. With a seed: episode counters restart at 0; without: +1.
+        A list of S seeds makes S independent replicas (`tirelay.rng.world_seeds`).
         Returns (obs (W, N, obs_dim), state (W, state_dim)), reused buffers."""
         if seed is not None:
-            self.seed = int(seed)
-            self._ip = torch.from_numpy(self.layout.int_params(self.seed)).to(self.device)
+            seeds, ids = world_seeds(seed, self.num_worlds)
+            self.seed = seed
+            self._views["seed"].copy_(torch.from_numpy(seeds.view(np.int32)))
+            self._views["world_id"].copy_(torch.from_numpy(ids))
             self._views["episode"].zero_()
         else:
             self._views["episode"].add_(1)

@@ -36,14 +36,14 @@ class ReferenceEnv:
     float32; state: (W, state_dim) float32; see tirelay.types for info.
     """
 
-    def __init__(self, config: RelayConfig, num_worlds: int, seed: int = 0) -> None:
+    def __init__(self, config: RelayConfig, num_worlds: int, seed: int | list[int] = 0) -> None:
         if isinstance(num_worlds, bool) or not isinstance(num_worlds, (int, np.integer)):
             raise ValueError(f"num_worlds must be an integer >= 1, got {num_worlds!r}")
         if num_worlds < 1:
             raise ValueError(f"num_worlds must be >= 1, got {num_worlds}")
         self.config = config
         self.num_worlds = int(num_worlds)
-        self.seed = int(seed)
+        self.seed = seed
         self.obs_dim = config.obs_dim
         self.state_dim = config.state_dim
 
@@ -72,13 +72,15 @@ class ReferenceEnv:
 
     # ------------------------------------------------------------------ reset
 
-    def reset(self, seed: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    def reset(self, seed: int | list[int] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Reset every world. With a seed: episodes restart at 0; without: episode += 1.
+        A list of S seeds makes S replicas (see `tirelay.rng.world_seeds`).
 
         Returns obs (W, N, obs_dim) float32 and state (W, state_dim) float32.
         """
         if seed is not None:
-            self.seed = int(seed)
+            self.seed = seed
+            self._world_seed, self._world_id = rng.world_seeds(seed, self.num_worlds)
             self._episode[:] = 0
         else:
             self._episode += 1
@@ -89,7 +91,7 @@ class ReferenceEnv:
         return torch.from_numpy(obs), torch.from_numpy(state)
 
     def _key(self, w: int, step: int) -> np.ndarray:
-        return rng.world_key(self.seed, w, int(self._episode[w]), step)
+        return rng.world_key(int(self._world_seed[w]), int(self._world_id[w]), int(self._episode[w]), step)
 
     def _reset_world(self, w: int) -> None:
         """Draw world w's new episode (model-notes "Reset of one world"); step field 0."""

@@ -41,6 +41,22 @@ S_SHADOW_AA_B = 17
 S_FADE_AA = 18
 
 
+def world_seeds(seed, num_worlds: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-world (seed, world id) for `seed` = an int, or a sequence of S replica seeds.
+
+    With S seeds the batch is split into S equal consecutive blocks; block s is seeded
+    with seed[s] and numbers its worlds 0..W/S-1, so it reproduces a batch of W/S worlds
+    made with that one seed (a population of independent replicas in one env).
+    """
+    seeds = [int(seed)] if isinstance(seed, (int, np.integer)) else [int(s) for s in seed]
+    if not seeds or num_worlds % len(seeds):
+        raise ValueError(f"{num_worlds} worlds cannot be split evenly among {len(seeds)} replica seeds")
+    per = num_worlds // len(seeds)
+    s = np.repeat(np.array([x & 0xFFFFFFFF for x in seeds], dtype=np.uint32), per)
+    ids = np.tile(np.arange(per, dtype=np.int32), len(seeds))
+    return s, ids
+
+
 def mix32(x) -> np.ndarray:
     """lowbias32 on uint32 arrays (wrapping arithmetic)."""
     x = np.array(x, dtype=np.uint32, ndmin=1)
