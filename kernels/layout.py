@@ -31,7 +31,7 @@ FP_FIELDS = [
     "hover_eps", "d_safe_uu_m", "d_max_uu_m", "w_dist", "w_comm", "w_explore", "w_energy",
     "w_nfz", "w_hover", "w_uav",
 ]
-FP = {name: i for i, name in enumerate(FP_FIELDS)}
+FP = {name: i for i, name in enumerate(FP_FIELDS + ["fspl_const_db"])}
 
 N_ACC = 12  # accumulators: return, 7 terms, coverage, connectivity, energy, nfz violations
 
@@ -99,6 +99,10 @@ REGION_NAMES = [r[1] for r in _REGIONS]
 IP_NAMES = _IP_NAMES + ["W"] + [f"OFF_{n.upper()}" for n in REGION_NAMES]
 IP = {name: i for i, name in enumerate(IP_NAMES)}
 
+# Elements between regions. Without it, with W a power of two every region of a world
+# starts at the same cache set, and W=4096 ran 3x slower than W=2048 (set conflicts).
+_PAD = 80
+
 # Flat index limit: Taichi ndarray indices are int32 here.
 _MAX_INDEX = 2**31 - 1
 
@@ -120,7 +124,7 @@ class Layout:
         for buf, name, shape_fn in _REGIONS:
             shape = tuple(shape_fn(self.dims))
             self.regions[name] = (buf, self.sizes[buf], shape)
-            self.sizes[buf] += W * max(1, math.prod(shape)) if shape else W
+            self.sizes[buf] += (W * math.prod(shape) if shape else W) + _PAD
         for buf, n in self.sizes.items():
             if n > _MAX_INDEX:
                 raise ValueError(f"{W} worlds of this config need {n} elements in buffer {buf!r}, "
@@ -138,4 +142,6 @@ class Layout:
         return np.array([vals[n] for n in IP_NAMES], dtype=np.int32)
 
     def float_params(self) -> np.ndarray:
-        return np.array([float(getattr(self.config, n)) for n in FP_FIELDS], dtype=np.float64)
+        c = self.config
+        derived = [20.0 * math.log10(c.freq_ghz) + 92.45]  # fspl_const_db
+        return np.array([float(getattr(c, n)) for n in FP_FIELDS] + derived, dtype=np.float64)

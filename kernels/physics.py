@@ -1,4 +1,4 @@
-"""The communication model as Taichi functions (MODEL §5); twins in `tirelay/reference.py`."""
+"""The communication model as Taichi functions (MODEL §5); twins in `tirelay/reference_parts.py`."""
 
 from tirelay.kernels.rng import draw_bits, exp1, normal
 from tirelay.kernels.runtime import ti
@@ -12,21 +12,21 @@ def log10(x) -> ti.f64:
 
 
 @ti.func
-def fspl_db(d_m, f_ghz) -> ti.f64:
-    """Free-space path loss for distance d_m metres at f_ghz GHz."""
-    return 20.0 * log10(d_m / 1000.0) + 20.0 * log10(f_ghz) + 92.45
+def fspl_rayleigh_db(d2_m2, fspl_const_db, key, stream, item) -> ti.f64:
+    """Free-space path loss plus Rayleigh fading loss, in one logarithm.
+
+    The reference's `fspl_db(d) + rayleigh_db(g)` = 20 log10(d/1000) + C - 10 log10(g)
+    = 10 log10(d^2 / (1e6 g)) + C, with C = 20 log10(f_GHz) + 92.45 computed once on the
+    host, and g ~ Exp(1) the fading power gain. d2_m2 is the squared distance in m^2.
+    """
+    g = exp1(draw_bits(key, stream, item))
+    return 10.0 * log10(d2_m2 / (1.0e6 * g)) + fspl_const_db
 
 
 @ti.func
-def shadowing_db(key, stream_a, stream_b, item, sigma_db) -> ti.f64:
+def shadowing_db(key, stream, item, sigma_db) -> ti.f64:
     """Log-normal shadowing X ~ N(0, sigma^2) dB."""
-    return sigma_db * normal(draw_bits(key, stream_a, item), draw_bits(key, stream_b, item))
-
-
-@ti.func
-def rayleigh_db(key, stream, item) -> ti.f64:
-    """Rayleigh fading loss -10 log10 g, g ~ Exp(1) (E[r^2] = 1)."""
-    return -10.0 * log10(exp1(draw_bits(key, stream, item)))
+    return sigma_db * normal(draw_bits(key, stream, item))
 
 
 @ti.func

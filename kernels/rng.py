@@ -2,7 +2,7 @@
 
 from tirelay.kernels.runtime import ti
 
-from tirelay.rng import GOLDEN, M1, M2  # one source of truth for the constants
+from tirelay.rng import AS241_A, AS241_B, AS241_C, AS241_D, AS241_E, AS241_F, GOLDEN, M1, M2
 
 INV_2_24 = 1.0 / 16777216.0
 TWO_PI = 6.283185307179586
@@ -37,10 +37,6 @@ def uniform(bits) -> ti.f64:
     return ti.cast(bits >> ti.u32(8), ti.f64) * INV_2_24
 
 
-@ti.func
-def uniform_pos(bits) -> ti.f64:
-    return (ti.cast(bits >> ti.u32(8), ti.f64) + 1.0) * INV_2_24
-
 
 @ti.func
 def uniform_open(bits) -> ti.f64:
@@ -48,8 +44,35 @@ def uniform_open(bits) -> ti.f64:
 
 
 @ti.func
-def normal(bits_a, bits_b) -> ti.f64:
-    return ti.sqrt(-2.0 * ti.log(uniform_pos(bits_a))) * ti.cos(TWO_PI * uniform(bits_b))
+def _poly(coef: ti.template(), r) -> ti.f64:
+    v = coef[7] + 0.0 * r
+    for k in ti.static(range(6, -1, -1)):
+        v = v * r + coef[k]
+    return v
+
+
+@ti.func
+def normal_icdf(p) -> ti.f64:
+    """Inverse standard normal CDF for p in (0, 1) (AS241), twin of tirelay.rng.normal_icdf."""
+    q = p - 0.5
+    z = 0.0
+    if ti.abs(q) <= 0.425:
+        r = 0.180625 - q * q
+        z = q * _poly(AS241_A, r) / _poly(AS241_B, r)
+    else:
+        t = ti.sqrt(-ti.log(p if q < 0.0 else 1.0 - p))
+        if t <= 5.0:
+            z = _poly(AS241_C, t - 1.6) / _poly(AS241_D, t - 1.6)
+        else:
+            z = _poly(AS241_E, t - 5.0) / _poly(AS241_F, t - 5.0)
+        if q < 0.0:
+            z = -z
+    return z
+
+
+@ti.func
+def normal(bits) -> ti.f64:
+    return normal_icdf(uniform_open(bits))
 
 
 @ti.func

@@ -8,7 +8,7 @@ serves every config.
 
 from tirelay import rng as R
 from tirelay.kernels.layout import FP, IP
-from tirelay.kernels.physics import fspl_db, link_prob, rayleigh_db, shadowing_db
+from tirelay.kernels.physics import fspl_rayleigh_db, link_prob, shadowing_db
 from tirelay.kernels.rng import TWO_PI, draw_bits, uniform, world_key
 from tirelay.kernels.runtime import ti
 
@@ -268,7 +268,7 @@ def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.templ
     """UAV-GP links. Returns (r_dist, r_comm, coverage, active UAVs)."""
     N, M = ip[I_N], ip[I_M]
     area, alt = fp[FP["area_m"]], fp[FP["uav_altitude_m"]]
-    f_ghz, sigma, g_ant = fp[FP["freq_ghz"]], fp[FP["sigma_ag_db"]], fp[FP["g_ant_db"]]
+    fspl_c, sigma, g_ant = fp[FP["fspl_const_db"]], fp[FP["sigma_ag_db"]], fp[FP["g_ant_db"]]
     th, sc, thr = fp[FP["rssi_th_dbm"]], fp[FP["rssi_scale_db"]], fp[FP["link_threshold"]]
     o_pos, o_gp = ip[O["uav_pos"]] + w * N * 2, ip[O["gp_pos"]] + w * M * 2
     o_act = ip[O["scratch_active"]] + w * N
@@ -287,10 +287,10 @@ def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.templ
                 dx = ti.cast(fs[o_pos + 2 * i], ti.f64) - gx
                 dy = ti.cast(fs[o_pos + 2 * i + 1], ti.f64) - gy
                 h = ti.sqrt(dx * dx + dy * dy) * area
-                d = ti.max(ti.sqrt(h * h + alt * alt), 1.0)
+                d2 = ti.max(h * h + alt * alt, 1.0)
                 item = i * M + j
-                loss = (fspl_db(d, f_ghz) + shadowing_db(key, R.S_SHADOW_AG_A, R.S_SHADOW_AG_B, item, sigma)
-                        + rayleigh_db(key, R.S_FADE_AG, item))
+                loss = (fspl_rayleigh_db(d2, fspl_c, key, R.S_FADE_AG, item)
+                        + shadowing_db(key, R.S_SHADOW_AG, item, sigma))
                 rssi = fs[ip[O["power_dbm"]] + w * N + i] + g_ant - loss
                 p = link_prob(rssi, th, sc)
                 if p >= thr:
@@ -316,7 +316,7 @@ def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.templ
 def air_air_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template()) -> ti.f64:
     """UAV-UAV links (weaker direction counts). Returns r_uav."""
     N = ip[I_N]
-    area, f_ghz, sigma, g_ant = fp[FP["area_m"]], fp[FP["freq_ghz"]], fp[FP["sigma_aa_db"]], fp[FP["g_ant_db"]]
+    area, fspl_c, sigma, g_ant = fp[FP["area_m"]], fp[FP["fspl_const_db"]], fp[FP["sigma_aa_db"]], fp[FP["g_ant_db"]]
     th, sc, thr = fp[FP["rssi_th_dbm"]], fp[FP["rssi_scale_db"]], fp[FP["link_threshold"]]
     d_safe, d_max = fp[FP["d_safe_uu_m"]], fp[FP["d_max_uu_m"]]
     o_pos, o_act, o_pow = ip[O["uav_pos"]] + w * N * 2, ip[O["scratch_active"]] + w * N, ip[O["power_dbm"]] + w * N
@@ -332,12 +332,14 @@ def air_air_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.template
                 dx = ti.cast(fs[o_pos + 2 * i], ti.f64) - fs[o_pos + 2 * j]
                 dy = ti.cast(fs[o_pos + 2 * i + 1], ti.f64) - fs[o_pos + 2 * j + 1]
                 h = ti.sqrt(dx * dx + dy * dy) * area
-                path = fspl_db(ti.max(h, 1.0), f_ghz)
+                d = ti.max(h, 1.0)
                 ij, ji = i * N + j, j * N + i
                 rssi_ij = fs[o_pow + i] + g_ant - (
-                    path + shadowing_db(key, R.S_SHADOW_AA_A, R.S_SHADOW_AA_B, ij, sigma) + rayleigh_db(key, R.S_FADE_AA, ij))
+                    fspl_rayleigh_db(d * d, fspl_c, key, R.S_FADE_AA, ij)
+                    + shadowing_db(key, R.S_SHADOW_AA, ij, sigma))
                 rssi_ji = fs[o_pow + j] + g_ant - (
-                    path + shadowing_db(key, R.S_SHADOW_AA_A, R.S_SHADOW_AA_B, ji, sigma) + rayleigh_db(key, R.S_FADE_AA, ji))
+                    fspl_rayleigh_db(d * d, fspl_c, key, R.S_FADE_AA, ji)
+                    + shadowing_db(key, R.S_SHADOW_AA, ji, sigma))
                 p = ti.min(link_prob(rssi_ij, th, sc), link_prob(rssi_ji, th, sc))
                 fo[o_p + ij] = f32(p)
                 fo[o_p + ji] = f32(p)

@@ -73,15 +73,15 @@ def test_link_probabilities_follow_the_link_budget_with_step_draws():
     key = rng.world_key(13, 1, 0, 1)  # world 1, episode 0, the step from t = 0 to 1
 
     def prob(power, d_m, item, streams, sigma):
-        a, b, f = (rng.draw_bits(key, s, item) for s in streams)
-        loss = fspl_db(d_m, 2.4) + sigma * rng.normal(a, b) - 10 * np.log10(rng.exp1(f))
+        x, f = (rng.draw_bits(key, s, item) for s in streams)
+        loss = fspl_db(d_m, 2.4) + sigma * rng.normal(x) - 10 * np.log10(rng.exp1(f))
         return link_prob(power + 3.0 - loss, -75.0, 4.0)[0]
 
-    ag = (rng.S_SHADOW_AG_A, rng.S_SHADOW_AG_B, rng.S_FADE_AG)
+    ag = (rng.S_SHADOW_AG, rng.S_FADE_AG)
     h = 10_000.0 * np.sqrt(((uav[1] - gp[0]) ** 2).sum())
     p_ug = prob(40.0, np.sqrt(h * h + 150.0**2), 1 * 2 + 0, ag, 6.0)  # UAV 1 -> GP 0
     assert out.info["p_ug"][1, 1, 0].item() == pytest.approx(p_ug, rel=1e-6)
-    aa = (rng.S_SHADOW_AA_A, rng.S_SHADOW_AA_B, rng.S_FADE_AA)
+    aa = (rng.S_SHADOW_AA, rng.S_FADE_AA)
     h = max(10_000.0 * np.sqrt(((uav[0] - uav[1]) ** 2).sum()), 1.0)
     weaker = min(prob(30.0, h, 0 * 2 + 1, aa, 3.0), prob(40.0, h, 1 * 2 + 0, aa, 3.0))
     assert out.info["p_uu"][1, 0, 1].item() == pytest.approx(weaker, rel=1e-6)

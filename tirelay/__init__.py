@@ -16,3 +16,15 @@ def __getattr__(name):
 
 
 __all__ = ["RelayConfig", "RelayEnv", "StepResult", "TERM_NAMES"]
+
+# Gymnasium registration of "tirelay/Relay-v0" (cheap: no Taichi until an env is made).
+try:
+    from gymnasium.envs.registration import register as _register
+    from gymnasium.envs.registration import registry as _registry
+except ImportError:  # pragma: no cover - gymnasium is a dependency; stay importable without it
+    pass
+else:
+    if "tirelay/Relay-v0" not in _registry:
+        _register(id="tirelay/Relay-v0", entry_point="tirelay.gym_env:RelayGymEnv",
+                  vector_entry_point="tirelay.gym_env:RelayVectorEnv")
+    del _register, _registry

@@ -49,9 +49,9 @@ def fspl_db(d_m: np.ndarray, freq_ghz: float) -> np.ndarray:
     return 20.0 * np.log10(d_m / 1000.0) + 20.0 * np.log10(freq_ghz) + 92.45
 
 
-def shadowing_db(sigma_db: float, bits_a: np.ndarray, bits_b: np.ndarray) -> np.ndarray:
+def shadowing_db(sigma_db: float, bits: np.ndarray) -> np.ndarray:
     """Log-normal shadowing X ~ N(0, sigma^2) dB."""
-    return sigma_db * rng.normal(bits_a, bits_b)
+    return sigma_db * rng.normal(bits)
 
 
 def rayleigh_db(bits: np.ndarray) -> np.ndarray:
@@ -76,8 +76,7 @@ def link_probs_ug(cfg: RelayConfig, key: np.ndarray, uav_xy: np.ndarray, power_d
     h_m = cfg.area_m * pairwise_distance(uav_xy, gp_xy)
     d_m = np.maximum(np.sqrt(h_m * h_m + cfg.uav_altitude_m * cfg.uav_altitude_m), 1.0)
     item = np.arange(n * m).reshape(n, m)
-    shadow = shadowing_db(cfg.sigma_ag_db, rng.draw_bits(key, rng.S_SHADOW_AG_A, item),
-                          rng.draw_bits(key, rng.S_SHADOW_AG_B, item))
+    shadow = shadowing_db(cfg.sigma_ag_db, rng.draw_bits(key, rng.S_SHADOW_AG, item))
     fade = rayleigh_db(rng.draw_bits(key, rng.S_FADE_AG, item))
     rssi = rssi_dbm(power_dbm[:, None], cfg.g_ant_db, fspl_db(d_m, cfg.freq_ghz) + shadow + fade)
     p = link_prob(rssi, cfg.rssi_th_dbm, cfg.rssi_scale_db)
@@ -92,8 +91,7 @@ def link_probs_uu(cfg: RelayConfig, key: np.ndarray, uav_xy: np.ndarray, power_d
     h_m = cfg.area_m * pairwise_distance(uav_xy, uav_xy)
     d_m = np.maximum(h_m, 1.0)
     item = np.arange(n * n).reshape(n, n)  # i * N + j: transmitter i, receiver j
-    shadow = shadowing_db(cfg.sigma_aa_db, rng.draw_bits(key, rng.S_SHADOW_AA_A, item),
-                          rng.draw_bits(key, rng.S_SHADOW_AA_B, item))
+    shadow = shadowing_db(cfg.sigma_aa_db, rng.draw_bits(key, rng.S_SHADOW_AA, item))
     fade = rayleigh_db(rng.draw_bits(key, rng.S_FADE_AA, item))
     rssi = rssi_dbm(power_dbm[:, None], cfg.g_ant_db, fspl_db(d_m, cfg.freq_ghz) + shadow + fade)
     p_directed = link_prob(rssi, cfg.rssi_th_dbm, cfg.rssi_scale_db)

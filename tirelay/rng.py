@@ -33,12 +33,32 @@ S_GP_SPEED = 9
 S_GP_HEADING = 10
 S_GP_TURN = 11
 S_GP_TURN_HEADING = 12
-S_SHADOW_AG_A = 13
-S_SHADOW_AG_B = 14
+S_SHADOW_AG = 13
 S_FADE_AG = 15
-S_SHADOW_AA_A = 16
-S_SHADOW_AA_B = 17
+S_SHADOW_AA = 16
 S_FADE_AA = 18
+
+# Wichura's AS241 (PPND16) inverse normal CDF, relative error ~1e-16: a rational function
+# in the centre (85% of draws, no transcendental) and sqrt(-log) in the tails. Cheaper
+# than Box-Muller's log + sqrt + cos and needs one draw. Lowest degree first.
+AS241_A = (3.3871328727963666080e0, 1.3314166789178437745e+2, 1.9715909503065514427e+3,
+           1.3731693765509461125e+4, 4.5921953931549871457e+4, 6.7265770927008700853e+4,
+           3.3430575583588128105e+4, 2.5090809287301226727e+3)
+AS241_B = (1.0, 4.2313330701600911252e+1, 6.8718700749205790830e+2, 5.3941960214247511077e+3,
+           2.1213794301586595867e+4, 3.9307895800092710610e+4, 2.8729085735721942674e+4,
+           5.2264952788528545610e+3)
+AS241_C = (1.42343711074968357734e0, 4.63033784615654529590e0, 5.76949722146069140550e0,
+           3.64784832476320460504e0, 1.27045825245236838258e0, 2.41780725177450611770e-1,
+           2.27238449892691845833e-2, 7.74545014278341407640e-4)
+AS241_D = (1.0, 2.05319162663775882187e0, 1.67638483018380384940e0, 6.89767334985100004550e-1,
+           1.48103976427480074590e-1, 1.51986665636164571966e-2, 5.47593808499534494600e-4,
+           1.05075007164441684324e-9)
+AS241_E = (6.65790464350110377720e0, 5.46378491116411436990e0, 1.78482653991729133580e0,
+           2.96560571828504891230e-1, 2.65321895265761230930e-2, 1.24266094738807843860e-3,
+           2.71155556874348757815e-5, 2.01033439929228813265e-7)
+AS241_F = (1.0, 5.99832206555887937690e-1, 1.36929880922735805310e-1, 1.48753612908506148525e-2,
+           7.86869131145613259100e-4, 1.84631831751005468180e-5, 1.42151175831644588870e-7,
+           2.04426310338993978564e-15)
 
 
 def world_seeds(seed, num_worlds: int) -> tuple[np.ndarray, np.ndarray]:
@@ -87,14 +107,28 @@ def uniform(bits: np.ndarray) -> np.ndarray:
     return (bits >> np.uint32(8)).astype(np.float64) * INV_2_24
 
 
-def uniform_pos(bits: np.ndarray) -> np.ndarray:
-    """(0, 1] float64, kept away from 0 so logarithms stay finite (MODEL §12.10)."""
-    return ((bits >> np.uint32(8)).astype(np.float64) + 1.0) * INV_2_24
+
+def _poly(coef, r):
+    v = coef[7]
+    for c in coef[6::-1]:
+        v = v * r + c
+    return v
 
 
-def normal(bits_a: np.ndarray, bits_b: np.ndarray) -> np.ndarray:
-    """Standard normal by Box–Muller from two independent draws."""
-    return np.sqrt(-2.0 * np.log(uniform_pos(bits_a))) * np.cos(TWO_PI * uniform(bits_b))
+def normal_icdf(p: np.ndarray) -> np.ndarray:
+    """Inverse standard normal CDF for p in (0, 1) (AS241)."""
+    q = p - 0.5
+    r = 0.180625 - q * q
+    centre = q * _poly(AS241_A, r) / _poly(AS241_B, r)
+    t = np.sqrt(-np.log(np.where(q < 0.0, p, 1.0 - p)))
+    tail = np.where(t <= 5.0, _poly(AS241_C, t - 1.6) / _poly(AS241_D, t - 1.6),
+                    _poly(AS241_E, t - 5.0) / _poly(AS241_F, t - 5.0))
+    return np.where(np.abs(q) <= 0.425, centre, np.where(q < 0.0, -tail, tail))
+
+
+def normal(bits: np.ndarray) -> np.ndarray:
+    """Standard normal from one draw (inverse CDF of a uniform in (0, 1))."""
+    return normal_icdf(uniform_open(bits))
 
 
 def uniform_open(bits: np.ndarray) -> np.ndarray:

@@ -1,0 +1,542 @@
+"""Top-down pictures of recorded worlds: Recorder frames -> BGR uint8 images (OpenCV).
+
+Pure functions of the Recorder's arrays (`Recorder.arrays()`, or a list of frame dicts):
+no env, no Taichi. A `Renderer` draws one square tile per world and step; `frame(k)` tiles
+all recorded worlds in a grid, `strip(ks)` puts several frames side by side.
+
+Map units: positions are in [0, 1]^2 with y **up**. A tile draws the map as a square of
+`map_px` pixels with its top-left pixel at (map_x0, map_y0); map point (x, y) lies in the
+pixel at column `floor(map_x0 + x * map_px)`, row `floor(map_y0 + (1 - y) * map_px)`
+(`TileLayout.pixel`). The explore grid's cell (i, j) (x selects i) covers
+[i/C, (i+1)/C) x [j/C, (j+1)/C).
+
+What a tile shows: header (step, reward and return so far, coverage, relay connectivity,
+energy); the explore grid shaded by visit count (log scale up to N * max_steps); no-fly
+zones as translucent red discs; GPs as squares (gold: covered, hollow: not) with trails;
+UAVs as darts pointing along their last motion, in per-UAV colours, with trails, a
+battery bar and the transmit power; established UAV-GP links as purple and UAV-UAV links
+as green dashed lines whose opacity is the link probability; dead UAVs as grey crosses;
+a legend, a visit-count scale and the UAV colours.
+
+Speed: the map background (explore shading with the zones blended in) is kept per world
+and episode and only the cells whose count changed are redrawn; links are drawn as
+alpha masks and blended once per kind per frame.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from tirelay.config import RelayConfig
+from tirelay.recorder import FRAME_KEYS
+
+AA = cv2.LINE_AA
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+SHIFT = 4  # sub-pixel drawing: coordinates carry 4 fractional bits
+ONE = 1 << SHIFT
+
+# Colours are BGR. Links follow the paper's Fig. 9: UAV-GP purple, UAV-UAV green.
+LINK_UG_BGR = (200, 50, 150)
+LINK_UU_BGR = (50, 165, 30)
+NFZ_BGR = (40, 40, 215)
+NFZ_FILL_ALPHA = 0.33
+GP_COVERED_BGR = (0, 180, 240)
+GP_EDGE_BGR = (40, 40, 40)
+GP_TRAIL_BGR = (150, 150, 150)
+DEAD_BGR = (120, 120, 120)
+TEXT_BGR = (30, 30, 30)
+HEADER_BG = (236, 236, 236)
+PAGE_BG = (250, 250, 250)
+VISIT_LOW_BGR = np.array([252, 252, 252], np.float32)  # unvisited cell
+VISIT_HIGH_BGR = np.array([170, 120, 70], np.float32)  # most visited cell (steel blue)
+# Per-UAV colours: far from the link, zone and GP colours (tab10 without red/green/purple/orange).
+UAV_BGR = [(180, 119, 31), (194, 119, 227), (75, 86, 140), (207, 190, 23), (120, 40, 0), (34, 189, 188),
+           (128, 128, 0), (0, 84, 160), (255, 160, 90), (90, 60, 30), (170, 170, 60), (160, 110, 230),
+           (60, 120, 190), (140, 180, 40), (200, 200, 120), (20, 60, 110)]
+
+
+def uav_colour(i: int) -> tuple[int, int, int]:
+    return UAV_BGR[i % len(UAV_BGR)]
+
+
+def stack_frames(frames) -> dict[str, np.ndarray]:
+    """A list of Recorder frame dicts (or already-stacked arrays) -> name -> (T, V, ...)."""
+    if isinstance(frames, dict):
+        arrays = frames
+    else:
+        frames = list(frames)
+        if not frames:
+            raise ValueError("no frames to render: record at least one frame")
+        missing = [k for k in FRAME_KEYS if k not in frames[0]]
+        if missing:
+            raise ValueError(f"frame dicts lack {missing}; a frame needs all of {FRAME_KEYS}")
+        arrays = {k: np.stack([np.asarray(f[k]) for f in frames]) for k in FRAME_KEYS}
+    missing = [k for k in FRAME_KEYS if k not in arrays]
+    if missing:
+        raise ValueError(f"frame arrays lack {missing}; need all of {FRAME_KEYS}")
+    T, V = arrays["t"].shape[:2]
+    bad = [k for k in FRAME_KEYS if arrays[k].shape[:2] != (T, V)]
+    if bad:
+        raise ValueError(f"frame arrays {bad} do not share the leading (T, V) = {(T, V)} axes")
+    return arrays
+
+
+def grid_shape(n_tiles: int) -> tuple[int, int]:
+    """(rows, cols) of the tile grid: as square as possible, wider than tall (4 -> 2x2, 3 -> 2x2, 2 -> 1x2)."""
+    cols = math.ceil(math.sqrt(n_tiles))
+    return math.ceil(n_tiles / cols), cols
+
+
+@dataclass(frozen=True)
+class TileLayout:
+    """Where things go in a `size` x `size` tile; all lengths scale with the tile."""
+
+    size: int
+
+    def __post_init__(self) -> None:
+        if not 120 <= self.size <= 4096:
+            raise ValueError(f"tile size must be in [120, 4096] pixels, got {self.size}")
+
+    @property
+    def header_px(self) -> int:
+        return round(0.08 * self.size)
+
+    @property
+    def legend_px(self) -> int:
+        return round(0.085 * self.size)
+
+    @property
+    def map_px(self) -> int:
+        return self.size - self.header_px - self.legend_px
+
+    @property
+    def map_x0(self) -> int:
+        return round(0.025 * self.size)
+
+    @property
+    def map_y0(self) -> int:
+        return self.header_px
+
+    @property
+    def font(self) -> float:
+        """Font scale of the header (readable at 720 px: ~12 px capitals)."""
+        return 0.5 * self.size / 720
+
+    def unit(self, frac: float, lo: float = 1.0) -> float:
+        """A length of `frac` map sides in pixels, at least `lo`."""
+        return max(lo, frac * self.map_px)
+
+    def to_px(self, xy: np.ndarray) -> np.ndarray:
+        """Map positions (..., 2) -> pixel-centre coordinates (..., 2) as float (col, row)."""
+        m = self.map_px
+        col = self.map_x0 - 0.5 + xy[..., 0] * m
+        row = self.map_y0 - 0.5 + (1.0 - xy[..., 1]) * m
+        return np.stack([col, row], -1)
+
+    def pixel(self, x: float, y: float) -> tuple[int, int]:
+        """(col, row) of the pixel holding map point (x, y)."""
+        m = self.map_px
+        return int(math.floor(self.map_x0 + x * m)), int(math.floor(self.map_y0 + (1.0 - y) * m))
+
+
+def _fix(p: np.ndarray) -> np.ndarray:
+    """Float pixel coordinates -> int32 fixed point for cv2's `shift` argument."""
+    return np.rint(np.asarray(p, np.float64) * ONE).astype(np.int32)
+
+
+def _text(img, s: str, org, scale: float, colour=TEXT_BGR, thickness: int = 1) -> None:
+    cv2.putText(img, s, (int(org[0]), int(org[1])), FONT, scale, colour, thickness, AA)
+
+
+def _dart(centre: np.ndarray, heading: np.ndarray, r: float) -> np.ndarray:
+    """Arrow-head polygon (4, 2) pointing along `heading` (image coordinates, unit)."""
+    hx, hy = heading
+    nx, ny = -hy, hx
+    shape = np.array([[1.0, 0.0], [-0.7, 0.65], [-0.3, 0.0], [-0.7, -0.65]]) * r
+    return centre + shape[:, :1] * np.array([hx, hy]) + shape[:, 1:] * np.array([nx, ny])
+
+
+def _cross(img, c: np.ndarray, r: float, colour, thickness: int) -> None:
+    for d in (np.array([r, r]), np.array([r, -r])):
+        cv2.line(img, tuple(_fix(c - d)), tuple(_fix(c + d)), colour, thickness, AA, SHIFT)
+
+
+def dash_segments(p0: np.ndarray, p1: np.ndarray, dash: float, gap: float) -> np.ndarray:
+    """Dashes (S, 2, 2) of the segment p0 -> p1 (float px), symmetric about its midpoint,
+    so a dash always covers the midpoint."""
+    d = p1 - p0
+    length = float(np.hypot(d[0], d[1]))
+    if length < 1e-6:
+        return np.zeros((0, 2, 2))
+    u = d / length
+    period = dash + gap
+    n = int((length / 2 + dash / 2) // period)
+    centres = length / 2 + period * np.arange(-n, n + 1)
+    a = np.clip(centres - dash / 2, 0, length)
+    b = np.clip(centres + dash / 2, 0, length)
+    keep = b > a
+    return np.stack([p0 + a[keep, None] * u, p0 + b[keep, None] * u], 1)
+
+
+def _blend_mask(img: np.ndarray, mask: np.ndarray, colour) -> None:
+    """img = img * (1 - a) + colour * a where a = mask / 255, only where mask > 0 (in place)."""
+    pts = cv2.findNonZero(mask)  # (x, y) points; much faster than np.nonzero
+    if pts is None:
+        return
+    pts = pts.reshape(-1, 2)
+    xs, ys = pts[:, 0], pts[:, 1]
+    a = mask[ys, xs].astype(np.uint16)[:, None]
+    col = np.array(colour, np.uint16)[None, :]
+    img[ys, xs] = ((img[ys, xs].astype(np.uint16) * (255 - a) + col * a + 127) // 255).astype(np.uint8)
+
+
+class _Derived:
+    """Per-frame facts that need history: episode starts, headings, running totals."""
+
+    def __init__(self, a: dict[str, np.ndarray], config: RelayConfig) -> None:
+        t, done = a["t"], a["done"].astype(bool)
+        T, V = t.shape
+        new = np.ones((T, V), bool)
+        new[1:] = done[:-1] | (t[1:] <= t[:-1])
+        self.episode = np.cumsum(new, 0) - 1  # (T, V) episode number within the recording
+        idx = np.where(new, np.arange(T)[:, None], 0)
+        self.start = np.maximum.accumulate(idx, 0)  # (T, V) first frame of the frame's episode
+        self.ret = self._episode_cumsum(a["reward"])  # return so far in the episode
+        self.energy = self._episode_cumsum(a["energy_mah"])  # mAh spent so far in the episode
+        # heading: direction of the last motion in the episode, image coordinates (y down)
+        pos = a["uav_pos"].astype(np.float64)
+        head = np.zeros(pos.shape)
+        head[..., 1] = -1.0  # before any motion: north
+        for k in range(1, T):
+            d = pos[k] - pos[k - 1]
+            d[..., 1] *= -1
+            n = np.hypot(d[..., 0], d[..., 1])
+            moved = (n > 1e-7) & ~new[k][:, None]
+            head[k] = np.where(new[k][:, None, None], head[0], head[k - 1])
+            head[k] = np.where(moved[..., None], d / np.maximum(n, 1e-12)[..., None], head[k])
+        self.heading = head
+        self.explore = _repair_final_explore(a, new, config)
+
+    def _episode_cumsum(self, x: np.ndarray) -> np.ndarray:
+        cs = np.cumsum(np.asarray(x, np.float64), 0)
+        before = cs - x
+        return cs - np.take_along_axis(before, self.start, 0)
+
+
+def _repair_final_explore(a: dict[str, np.ndarray], new: np.ndarray, config: RelayConfig) -> np.ndarray:
+    """The explore grid of each frame, with the Recorder's autoreset gap filled in.
+
+    The Recorder takes `explore` from the env after autoreset, so a world's last frame of
+    an episode shows the next episode's (empty) grid. Rebuild it: the previous frame's grid
+    plus one visit in the cell of every UAV active in that step (MODEL step 7, r_explore).
+    Frames whose grid already continues the previous one are kept as they are.
+    """
+    ex = a["explore"].copy()
+    T, V, C, _ = ex.shape
+    done = a["done"].astype(bool)
+    for k, v in zip(*np.nonzero(done)):
+        if k == 0 or new[k, v] or not (ex[k, v] < ex[k - 1, v]).any():
+            continue
+        grid = ex[k - 1, v].copy()
+        pos, alive0 = a["uav_pos"][k, v].astype(np.float64), a["alive"][k - 1, v]
+        active = alive0.copy()
+        if config.nfz_mode == "destroy":
+            zones = a["nfz"][k, v, : int(a["nfz_count"][k, v])].astype(np.float64)
+            d = np.sqrt(((pos[:, None, :] - zones[None, :, :2]) ** 2).sum(-1))
+            active &= ~(d < zones[None, :, 2]).any(1)
+        cells = np.minimum(np.floor(pos * C).astype(int), C - 1)
+        for i in np.nonzero(active)[0]:
+            grid[cells[i, 0], cells[i, 1]] += 1
+        ex[k, v] = grid
+    return ex
+
+
+class Renderer:
+    """Draws recorded frames. `frames`: Recorder.arrays() / Recorder.frames (T, V, ...).
+
+    `size`: side of one world's tile in pixels (a frame of V worlds is rows*size x cols*size).
+    `trail_steps`: how many past steps of motion the trails show.
+    """
+
+    def __init__(self, frames, config: RelayConfig, size: int = 720, trail_steps: int = 40) -> None:
+        self.a = a = stack_frames(frames)
+        self.config = config
+        self.T, self.V = a["t"].shape
+        self.N, self.M = a["uav_pos"].shape[2], a["gp_pos"].shape[2]
+        if (self.N, self.M) != (config.n_uavs, config.n_ground):
+            raise ValueError(f"frames hold {self.N} UAVs and {self.M} GPs but the config says "
+                             f"n_uavs={config.n_uavs}, n_ground={config.n_ground}")
+        if trail_steps < 0:
+            raise ValueError(f"trail_steps must be >= 0, got {trail_steps}")
+        self.L = L = TileLayout(int(size))
+        self.trail_steps = int(trail_steps)
+        self.d = _Derived(a, config)
+        self.C = a["explore"].shape[-1]
+        self.visit_cap = max(2, config.n_uavs * config.max_steps)
+        self.uav_px = L.to_px(a["uav_pos"].astype(np.float64))
+        self.gp_px = L.to_px(a["gp_pos"].astype(np.float64))
+        self.rows, self.cols = grid_shape(self.V)
+        # pixel -> explore cell (x index from columns, y index from rows), shared by all worlds
+        m, C = L.map_px, self.C
+        centres = (np.arange(m) + 0.5) / m
+        self._cell_of_col = np.minimum((centres * C).astype(int), C - 1)
+        self._cell_of_row = np.minimum(((1.0 - centres) * C).astype(int), C - 1)
+        self._col_span = [self._span(self._cell_of_col, i) for i in range(C)]
+        self._row_span = [self._span(self._cell_of_row, j) for j in range(C)]
+        self._lut = self._visit_colours(int(a["explore"].max(initial=0)) + 2 * self.N + 1)
+        self._chrome = self._draw_chrome()
+        self._bg: dict[int, dict] = {}
+
+    @staticmethod
+    def _span(cell_of: np.ndarray, i: int) -> tuple[int, int]:
+        """Pixels [lo, hi) of the map ROI that belong to cell i along one axis."""
+        hit = np.flatnonzero(cell_of == i)
+        return (int(hit[0]), int(hit[-1]) + 1) if hit.size else (0, 0)
+
+    # ------------------------------------------------------------------ public
+    @property
+    def frame_shape(self) -> tuple[int, int, int]:
+        return self.rows * self.L.size, self.cols * self.L.size, 3
+
+    def frame(self, k: int, out: np.ndarray | None = None) -> np.ndarray:
+        """All recorded worlds at frame k, tiled (rows*size, cols*size, 3) uint8 BGR."""
+        S = self.L.size
+        out = np.full(self.frame_shape, 255, np.uint8) if out is None else out
+        for v in range(self.V):
+            r, c = divmod(v, self.cols)
+            self.tile(k, v, out=out[r * S:(r + 1) * S, c * S:(c + 1) * S])
+        return out
+
+    def strip(self, ks: list[int], gap: int = 8) -> np.ndarray:
+        """Frames ks side by side, separated by `gap` white columns."""
+        if not ks:
+            raise ValueError("strip needs at least one frame index")
+        h, w, _ = self.frame_shape
+        out = np.full((h, len(ks) * w + (len(ks) - 1) * gap, 3), 255, np.uint8)
+        for n, k in enumerate(ks):
+            self.frame(k, out=out[:, n * (w + gap):n * (w + gap) + w])
+        return out
+
+    def tile(self, k: int, v: int, out: np.ndarray | None = None) -> np.ndarray:
+        """World v (index into the recorded worlds) at frame k: (size, size, 3) uint8 BGR."""
+        if not 0 <= k < self.T:
+            raise ValueError(f"frame index must be in [0, {self.T}), got {k}")
+        if not 0 <= v < self.V:
+            raise ValueError(f"world index must be in [0, {self.V}), got {v}")
+        img = out if out is not None else np.empty((self.L.size, self.L.size, 3), np.uint8)
+        np.copyto(img, self._background(k, v))
+        self._draw_trails(img, k, v)
+        self._draw_links(img, k, v)
+        self._draw_gps(img, k, v)
+        self._draw_uavs(img, k, v)
+        self._draw_header(img, k, v)
+        return img
+
+    # ------------------------------------------------------------- static parts
+    def _visit_colours(self, n: int) -> np.ndarray:
+        """(n, 3) float32 colour of a cell visited 0..n-1 times (log scale up to visit_cap)."""
+        level = np.clip(np.log1p(np.arange(n)) / math.log1p(self.visit_cap), 0, 1)[:, None]
+        return (VISIT_LOW_BGR * (1 - level) + VISIT_HIGH_BGR * level).astype(np.float32)
+
+    def _draw_chrome(self) -> np.ndarray:
+        """Everything that never changes: page, header band, legend, visit scale, UAV colours."""
+        L, S = self.L, self.L.size
+        img = np.full((S, S, 3), PAGE_BG, np.uint8)
+        img[:L.header_px] = HEADER_BG
+        x0, y0, m = L.map_x0, L.map_y0, L.map_px
+        cv2.rectangle(img, (0, 0), (S - 1, S - 1), (200, 200, 200), 1)
+        # legend: 2 rows x 4 items under the map
+        f = 0.42 * S / 720
+        items = [("uav", "UAV (heading)"), ("dead", "dead UAV"), ("gp_cov", "GP covered"),
+                 ("gp", "GP not covered"), ("ug", "UAV-GP link"), ("uu", "UAV-UAV link"),
+                 ("nfz", "no-fly zone"), ("bat", "battery, dBm")]
+        cw, rh = (S - 2 * x0) / 4, L.legend_px / 2
+        for n, (kind, label) in enumerate(items):
+            cx = x0 + (n % 4) * cw + 0.04 * S
+            cy = y0 + m + (n // 4 + 0.55) * rh
+            c = np.array([cx, cy])
+            self._legend_icon(img, kind, c, 0.016 * S)
+            _text(img, label, (cx + 0.03 * S, cy + 0.006 * S), f)
+        # visit-count scale, right of the map
+        bx, bw = x0 + m + 0.02 * S, max(4, round(0.018 * S))
+        by0, by1 = y0 + 0.06 * m, y0 + 0.5 * m
+        _text(img, "visits", (bx - 0.01 * S, by0 - 0.012 * S), f * 0.9)
+        cap = self.visit_cap
+        rows = np.arange(int(by0), int(by1))
+        level = 1 - (rows - by0) / (by1 - by0)
+        col = VISIT_LOW_BGR * (1 - level[:, None]) + VISIT_HIGH_BGR * level[:, None]
+        img[int(by0):int(by1), int(bx):int(bx) + bw] = col[:, None, :].astype(np.uint8)
+        cv2.rectangle(img, (int(bx), int(by0)), (int(bx) + bw, int(by1)), GP_EDGE_BGR, 1)
+        for count in (1, 10, 100, 1000):
+            if count <= cap:
+                yy = by1 - (by1 - by0) * math.log1p(count) / math.log1p(cap)
+                _text(img, str(count), (bx + bw + 3, yy + 0.006 * S), f * 0.8)
+        # UAV colours, below the scale
+        for i in range(self.N):
+            yy = y0 + 0.58 * m + i * min(0.045 * S, 0.4 * m / max(self.N, 1))
+            c = np.array([bx + 0.012 * S, yy])
+            cv2.fillPoly(img, [_fix(_dart(c, np.array([0.0, -1.0]), 0.014 * S))], uav_colour(i), AA, SHIFT)
+            _text(img, f"uav_{i}", (bx + 0.03 * S, yy + 0.006 * S), f * 0.8)
+        return img
+
+    def _legend_icon(self, img, kind: str, c: np.ndarray, r: float) -> None:
+        t = max(1, round(0.003 * self.L.size))
+        if kind == "uav":
+            pts = _fix(_dart(c, np.array([0.0, -1.0]), r))
+            cv2.fillPoly(img, [pts], uav_colour(0), AA, SHIFT)
+            cv2.polylines(img, [pts], True, GP_EDGE_BGR, 1, AA, SHIFT)
+        elif kind == "dead":
+            _cross(img, c, 0.7 * r, DEAD_BGR, t + 1)
+        elif kind in ("gp", "gp_cov"):
+            h = 0.6 * r
+            fill = GP_COVERED_BGR if kind == "gp_cov" else (255, 255, 255)
+            cv2.rectangle(img, tuple(_fix(c - h)), tuple(_fix(c + h)), fill, -1, AA, SHIFT)
+            cv2.rectangle(img, tuple(_fix(c - h)), tuple(_fix(c + h)), GP_EDGE_BGR, 1, AA, SHIFT)
+        elif kind in ("ug", "uu"):
+            segs = dash_segments(c - [1.2 * r, 0], c + [1.2 * r, 0], 0.6 * r, 0.4 * r)
+            cv2.polylines(img, list(_fix(segs)), False, LINK_UG_BGR if kind == "ug" else LINK_UU_BGR, t, AA, SHIFT)
+        elif kind == "nfz":
+            roi = img[int(c[1] - r) - 1:int(c[1] + r) + 2, int(c[0] - r) - 1:int(c[0] + r) + 2]
+            mask = np.zeros(roi.shape[:2], np.uint8)
+            local = c - [int(c[0] - r) - 1, int(c[1] - r) - 1]
+            cv2.circle(mask, tuple(_fix(local)), int(r * ONE), int(255 * NFZ_FILL_ALPHA), -1, AA, SHIFT)
+            _blend_mask(roi, mask, NFZ_BGR)
+            cv2.circle(roi, tuple(_fix(local)), int(r * ONE), NFZ_BGR, 1, AA, SHIFT)
+        elif kind == "bat":
+            w, h = 1.6 * r, 0.45 * r
+            cv2.rectangle(img, tuple(_fix(c - [w / 2, h / 2])), tuple(_fix(c + [w / 2, h / 2])), (255, 255, 255), -1, AA, SHIFT)
+            cv2.rectangle(img, tuple(_fix(c - [w / 2, h / 2])), tuple(_fix(c + [w * 0.15, h / 2])), (60, 180, 60), -1, AA, SHIFT)
+            cv2.rectangle(img, tuple(_fix(c - [w / 2, h / 2])), tuple(_fix(c + [w / 2, h / 2])), GP_EDGE_BGR, 1, AA, SHIFT)
+
+    def _background(self, k: int, v: int) -> np.ndarray:
+        """Chrome + map for world v at frame k: rebuilt per episode, then only changed cells."""
+        ep = int(self.d.episode[k, v])
+        grid = self.d.explore[k, v]
+        cache = self._bg.get(v)
+        if cache is None or cache["episode"] != ep:
+            cache = self._new_background(k, v, ep)
+            self._bg[v] = cache
+        changed = np.argwhere(grid != cache["grid"])
+        if len(changed):
+            L = self.L
+            mp = cache["img"][L.map_y0:L.map_y0 + L.map_px, L.map_x0:L.map_x0 + L.map_px]
+            lut = self._lut_for(grid)
+            for i, j in changed:
+                (c0, c1), (r0, r1) = self._col_span[i], self._row_span[j]
+                colour = lut[grid[i, j]]
+                blended = colour * cache["keep"][r0:r1, c0:c1, None] + cache["zone"][r0:r1, c0:c1]
+                mp[r0:r1, c0:c1] = (blended + 0.5).astype(np.uint8)
+            cache["grid"] = grid.copy()
+        return cache["img"]
+
+    def _lut_for(self, grid: np.ndarray) -> np.ndarray:
+        top = int(grid.max(initial=0))
+        if top >= len(self._lut):
+            self._lut = self._visit_colours(2 * top + 1)
+        return self._lut
+
+    def _new_background(self, k: int, v: int, ep: int) -> dict:
+        L = self.L
+        m, grid = L.map_px, self.d.explore[k, v]
+        # zones: alpha (fill + rim) and premultiplied colour, in map-ROI pixels
+        zones = self.a["nfz"][k, v, : int(self.a["nfz_count"][k, v])].astype(np.float64)
+        fill = np.zeros((m, m), np.uint8)
+        rim = np.zeros((m, m), np.uint8)
+        rim_t = max(1, round(0.003 * L.size))
+        for cx, cy, r in zones:
+            c = _fix([cx * m - 0.5, (1 - cy) * m - 0.5])
+            cv2.circle(fill, tuple(c), int(round(r * m * ONE)), 255, -1, AA, SHIFT)
+            cv2.circle(rim, tuple(c), int(round(r * m * ONE)), 255, rim_t, AA, SHIFT)
+        alpha = np.maximum(fill * (NFZ_FILL_ALPHA / 255), rim * (0.85 / 255)).astype(np.float32)
+        zone = alpha[..., None] * np.array(NFZ_BGR, np.float32)
+        keep = 1.0 - alpha
+        img = self._chrome.copy()
+        cells = self._lut_for(grid)[grid[self._cell_of_col[None, :], self._cell_of_row[:, None]]]
+        img[L.map_y0:L.map_y0 + m, L.map_x0:L.map_x0 + m] = (cells * keep[..., None] + zone + 0.5).astype(np.uint8)
+        cv2.rectangle(img, (L.map_x0 - 1, L.map_y0 - 1), (L.map_x0 + m, L.map_y0 + m), (110, 110, 110), 1)
+        return {"episode": ep, "img": img, "grid": grid.copy(), "keep": keep, "zone": zone}
+
+    # ------------------------------------------------------------ dynamic parts
+    def _trail(self, px: np.ndarray, k: int, v: int, j: int) -> np.ndarray:
+        k0 = max(int(self.d.start[k, v]), k - self.trail_steps)
+        return px[k0:k + 1, v, j]
+
+    def _draw_trails(self, img, k: int, v: int) -> None:
+        if self.trail_steps == 0 or k == self.d.start[k, v]:
+            return
+        t = max(1, round(0.0025 * self.L.size))
+        gps = [_fix(self._trail(self.gp_px, k, v, j)) for j in range(self.M)]
+        cv2.polylines(img, gps, False, GP_TRAIL_BGR, 1, AA, SHIFT)
+        for i in range(self.N):
+            colour = tuple(int(0.6 * c + 0.4 * 255) for c in uav_colour(i))  # lighter, opaque
+            cv2.polylines(img, [_fix(self._trail(self.uav_px, k, v, i))], False, colour, t, AA, SHIFT)
+
+    def _draw_links(self, img, k: int, v: int) -> None:
+        a, L = self.a, self.L
+        ug, uu = np.argwhere(a["link_ug"][k, v]), np.argwhere(np.triu(a["link_uu"][k, v], 1))
+        if len(ug) == 0 and len(uu) == 0:
+            return
+        m = L.map_px
+        roi = img[L.map_y0:L.map_y0 + m, L.map_x0:L.map_x0 + m]
+        off = np.array([L.map_x0, L.map_y0])
+        dash, gap = L.unit(0.016, 4), L.unit(0.011, 3)
+        t = max(1, round(0.0035 * L.size))
+        for pairs, probs, ends, colour in ((uu, a["p_uu"][k, v], self.uav_px, LINK_UU_BGR),
+                                          (ug, a["p_ug"][k, v], self.gp_px, LINK_UG_BGR)):
+            if len(pairs) == 0:
+                continue
+            mask = np.zeros((m, m), np.uint8)  # alpha of this link kind, blended once
+            for i, j in pairs:
+                segs = dash_segments(self.uav_px[k, v, i] - off, ends[k, v, j] - off, dash, gap)
+                level = int(round(255 * float(np.clip(probs[i, j], 0.0, 1.0))))
+                if len(segs) and level:
+                    cv2.polylines(mask, list(_fix(segs)), False, level, t, AA, SHIFT)
+            _blend_mask(roi, mask, colour)
+
+    def _draw_gps(self, img, k: int, v: int) -> None:
+        h = self.L.unit(0.011, 3)
+        covered = self.a["covered"][k, v]
+        for j in range(self.M):
+            c = self.gp_px[k, v, j]
+            p0, p1 = tuple(_fix(c - h)), tuple(_fix(c + h))
+            cv2.rectangle(img, p0, p1, GP_COVERED_BGR if covered[j] else (255, 255, 255), -1, AA, SHIFT)
+            cv2.rectangle(img, p0, p1, GP_EDGE_BGR, 1, AA, SHIFT)
+
+    def _draw_uavs(self, img, k: int, v: int) -> None:
+        a, L = self.a, self.L
+        r = L.unit(0.021, 5)
+        bw, bh = L.unit(0.05, 8), L.unit(0.008, 3)
+        f = 0.36 * L.size / 720
+        for i in range(self.N):
+            c = self.uav_px[k, v, i]
+            if not a["alive"][k, v, i]:
+                _cross(img, c, 0.6 * r, DEAD_BGR, max(2, round(0.004 * L.size)))
+                continue
+            pts = _fix(_dart(c, self.d.heading[k, v, i], r))
+            cv2.fillPoly(img, [pts], uav_colour(i), AA, SHIFT)
+            cv2.polylines(img, [pts], True, GP_EDGE_BGR, 1, AA, SHIFT)
+            frac = float(np.clip(a["battery_frac"][k, v, i], 0, 1))
+            b0 = c + [-bw / 2, -r - 0.4 * r - bh]
+            full = (60, 180, 60) if frac > 0.5 else (0, 170, 240) if frac > 0.2 else (40, 40, 220)
+            cv2.rectangle(img, tuple(_fix(b0)), tuple(_fix(b0 + [bw, bh])), (255, 255, 255), -1, AA, SHIFT)
+            if frac > 0:
+                cv2.rectangle(img, tuple(_fix(b0)), tuple(_fix(b0 + [bw * frac, bh])), full, -1, AA, SHIFT)
+            cv2.rectangle(img, tuple(_fix(b0)), tuple(_fix(b0 + [bw, bh])), GP_EDGE_BGR, 1, AA, SHIFT)
+            _text(img, f"{a['power_dbm'][k, v, i]:.0f}dBm", c + [1.1 * r, 1.0 * r], f)
+
+    def _draw_header(self, img, k: int, v: int) -> None:
+        a, d, L, c = self.a, self.d, self.L, self.config
+        f, S = L.font, L.size
+        line = L.header_px / 2
+        t = int(a["t"][k, v])
+        km = c.area_m / 1000
+        _text(img, f"world {v}  step {t}/{c.max_steps}  episode {int(d.episode[k, v])}", (L.map_x0, 0.72 * line), f)
+        _text(img, f"map {km:g} x {km:g} km", (S - L.map_x0 - 0.2 * S, 0.72 * line), f * 0.85)
+        s = (f"reward {a['reward'][k, v]:+.2f} (return {d.ret[k, v]:+.1f})   coverage "
+             f"{100 * a['coverage'][k, v]:.0f}%   connectivity {100 * a['connectivity'][k, v]:.0f}%   "
+             f"energy {a['energy_mah'][k, v]:.1f} mAh ({d.energy[k, v]:.0f} total)")
+        _text(img, s, (L.map_x0, 1.72 * line), f * 0.8)
