@@ -1,0 +1,103 @@
+"""RelayEnv's API: shapes, dtypes, reused buffers, clear errors for bad input."""
+
+import pytest
+import torch
+
+from tirelay import RelayConfig
+from tirelay.env import RelayEnv
+from tirelay.types import INFO_DOC
+
+
+@pytest.fixture(scope="module")
+def env():
+    return RelayEnv(RelayConfig(), 4, seed=0)
+
+
+def hover(env, power=30.0):
+    a = torch.zeros(env.num_worlds, env.config.n_uavs, 3)
+    a[..., 2] = power
+    return a
+
+
+def test_step_returns_documented_shapes_and_dtypes(env):
+    c = env.config
+    res = env.step(hover(env))
+    assert res.obs.shape == (4, c.n_uavs, c.obs_dim) and res.obs.dtype == torch.float32
+    assert res.state.shape == (4, c.state_dim)
+    assert res.reward.shape == (4,)
+    assert res.terminated.shape == (4, c.n_uavs) and res.terminated.dtype == torch.bool
+    assert res.truncated.dtype == torch.bool
+    assert set(res.info) == set(INFO_DOC)
+    assert res.info["p_ug"].shape == (4, c.n_uavs, c.n_ground)
+    assert res.info["link_uu"].dtype == torch.bool and res.info["live_uavs"].dtype == torch.int32
+    assert res.obs.is_contiguous() and res.state.is_contiguous()
+
+
+def test_returned_tensors_are_reused_buffers(env):
+    first = env.step(hover(env)).obs
+    kept = first.clone()
+    second = env.step(hover(env, 45.0)).obs
+    assert second.data_ptr() == first.data_ptr()
+    assert not torch.equal(kept, second)
+
+
+def test_non_finite_action_names_world_and_agent(env):
+    a = hover(env)
+    a[2, 1, 0] = float("nan")
+    with pytest.raises(ValueError, match=r"actions\[2, 1\] is not finite.*world 2, agent uav_1"):
+        env.step(a)
+
+
+def test_wrong_action_shape_is_rejected(env):
+    with pytest.raises(ValueError, match=r"shape \(W, N, 3\) = \(4, 3, 3\)"):
+        env.step(torch.zeros(4, 3))
+
+
+def test_actions_of_other_dtypes_and_layouts_and_with_grad_are_accepted(env):
+    a = hover(env).double().transpose(0, 1).contiguous().transpose(0, 1)  # non-contiguous float64
+    env.step(a)
+    g = hover(env).requires_grad_(True)
+    env.step(g)
+    assert g.grad is None
+
+
+def test_bad_num_worlds_is_rejected():
+    with pytest.raises(ValueError, match="num_worlds must be an integer >= 1"):
+        RelayEnv(RelayConfig(), 0)
+
+
+def test_uneven_population_split_is_rejected():
+    with pytest.raises(ValueError, match="cannot be split evenly among 3 replica seeds"):
+        RelayEnv(RelayConfig(), 4, seed=[1, 2, 3])
+
+
+def test_reset_without_seed_starts_fresh_episodes_and_with_seed_replays():
+    env = RelayEnv(RelayConfig(), 2, seed=9)
+    first = env.gp_pos.clone()
+    env.reset()
+    assert env.episode.tolist() == [1, 1]
+    assert not torch.equal(first, env.gp_pos)
+    env.reset(seed=9)
+    assert env.episode.tolist() == [0, 0] and torch.equal(first, env.gp_pos)
+
+
+def test_truncation_autoresets_in_the_same_step():
+    env = RelayEnv(RelayConfig(max_steps=5), 3, seed=1)
+    for _ in range(4):
+        assert not env.step(hover(env)).truncated.any()
+    res = env.step(hover(env))
+    assert res.truncated.all() and res.info["done"].all()
+    assert env.t.tolist() == [0, 0, 0] and env.episode.tolist() == [1, 1, 1]
+    assert (res.info["episode_length"] == 5).all()
+    assert not torch.equal(res.info["final_obs"], res.obs)
+    assert (res.obs[:, :, 4] == 0).all()  # time fraction of a fresh episode
+    assert torch.allclose(res.info["final_obs"][:, :, 4], torch.ones(3, 3))
+
+
+def test_empty_batteries_terminate_uavs_and_then_the_world():
+    env = RelayEnv(RelayConfig(battery_mah=100.0), 2, seed=3)
+    a = hover(env, 50.0)  # 4 + 100 mAh per step: empty after one step
+    res = env.step(a)
+    assert res.terminated.all() and res.info["done"].all() and not res.truncated.any()
+    assert (res.info["final_obs"] == 0).all()  # dead UAVs observe zeros
+    assert env.alive.all()  # already reset
