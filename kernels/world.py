@@ -505,6 +505,19 @@ def finish_episode(w, length, fs: ti.template(), is_: ti.template(), fo: ti.temp
 
 
 @ti.kernel
+def count_non_finite(act: ti.types.ndarray(), flag: ti.types.ndarray()):
+    """flag[0] = number of non-finite action values (NaN or inf); serial, it is cheap."""
+    flag[0] = 0
+    ti.loop_config(serialize=True)
+    for w in range(act.shape[0]):
+        for i in range(act.shape[1]):
+            for k in range(3):
+                v = act[w, i, k]
+                if not (ti.abs(v) <= 3.0e38):  # false for NaN and +-inf
+                    flag[0] += 1
+
+
+@ti.kernel
 def reset_kernel(fs: ti.types.ndarray(), is_: ti.types.ndarray(), fo: ti.types.ndarray(),
                  bo: ti.types.ndarray(), fp: ti.types.ndarray(), ip: ti.types.ndarray(),
                  serial: ti.template()):

@@ -101,3 +101,15 @@ def test_empty_batteries_terminate_uavs_and_then_the_world():
     assert res.terminated.all() and res.info["done"].all() and not res.truncated.any()
     assert (res.info["final_obs"] == 0).all()  # dead UAVs observe zeros
     assert env.alive.all()  # already reset
+
+
+def test_non_finite_action_is_caught_in_a_large_batch_too():
+    env = RelayEnv(RelayConfig(), 4096, seed=0)  # 36,864 values: checked by the kernel
+    a = hover(env)
+    a[4000, 2, 2] = float("inf")
+    before = env.uav_pos.clone()
+    with pytest.raises(ValueError, match=r"actions\[4000, 2\] is not finite"):
+        env.step(a)
+    assert torch.equal(env.uav_pos, before)  # nothing moved
+    a[4000, 2, 2] = 30.0
+    env.step(a)

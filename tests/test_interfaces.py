@@ -105,6 +105,7 @@ def test_parallel_rewards_and_observations_equal_relayenv_for_the_same_actions()
         obs, rew, term, _, _ = env.step({ag: a[0, i] for i, ag in enumerate(env.possible_agents) if ag in before})
         res = sim.step(torch.from_numpy(a))
         want_obs = (res.info["final_obs"] if res.info["done"][0] else res.obs)[0].numpy()
+        assert env.state() in env.state_space
         for ag in before:
             i = env.possible_agents.index(ag)
             assert rew[ag] == float(res.reward[0])
@@ -202,6 +203,14 @@ def test_gym_episode_ends_with_its_totals_and_terminates_only_when_all_uavs_are_
         assert info["episode_length"] == steps
         assert info["episode_return"] == pytest.approx(total, rel=1e-5, abs=1e-4)
     assert seen == {"term", "trunc"}
+
+
+def test_unseeded_first_resets_draw_a_random_seed():
+    assert not np.array_equal(RelayGymEnv().reset()[0], RelayGymEnv().reset()[0])
+    a, b = RelayParallelEnv().reset()[0], RelayParallelEnv().reset()[0]
+    assert not np.array_equal(a["uav_0"], b["uav_0"])
+    c, d = RelayParallelEnv(seed=3).reset()[0], RelayParallelEnv(seed=3).reset()[0]
+    np.testing.assert_array_equal(c["uav_0"], d["uav_0"])
 
 
 def test_gym_env_rejects_a_broadcastable_action():

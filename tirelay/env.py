@@ -13,25 +13,28 @@ from tirelay.types import FINAL_KEYS, TERM_NAMES, StepResult
 
 # Below this many worlds one thread steps them all: a parallel launch costs ~120 us here.
 SERIAL_BELOW = 32
+# torch runs an elementwise op on one thread below this many elements (at::internal::GRAIN_SIZE)
+TORCH_PARALLEL_GRAIN = 32768
 
 _INFO_REGIONS = (*TERM_NAMES, "coverage", "connectivity", "energy_mah", "live_uavs",
                  "nfz_violations", "p_ug", "p_uu", "link_ug", "link_uu", "covered", "done",
                  *FINAL_KEYS)
 
 
-def check_actions(actions: torch.Tensor, num_worlds: int, n_uavs: int, check_finite: bool) -> None:
-    """Shape and finiteness of a (W, N, 3) action batch, with errors that name the culprit."""
+def check_action_shape(actions: torch.Tensor, num_worlds: int, n_uavs: int) -> None:
     want = (num_worlds, n_uavs, 3)
     if not isinstance(actions, torch.Tensor):
         raise TypeError(f"actions must be a torch.Tensor of shape {want}, got {type(actions).__name__}")
     if tuple(actions.shape) != want:
         raise ValueError(f"actions must have shape (W, N, 3) = {want}, got {tuple(actions.shape)}")
-    if check_finite and not bool(torch.isfinite(actions).all()):
-        bad = (~torch.isfinite(actions)).any(dim=2).nonzero()[0].tolist()
-        w, i = bad
-        vals = [float(v) for v in actions[w, i]]
-        raise ValueError(f"actions[{w}, {i}] is not finite: {vals} (world {w}, agent uav_{i}); "
-                         "pass finite values or set check_actions=False")
+
+
+def raise_non_finite(actions: torch.Tensor) -> None:
+    """The error for a batch known to hold a non-finite value, naming the first culprit."""
+    w, i = (~torch.isfinite(actions)).any(dim=2).nonzero()[0].tolist()
+    vals = [float(v) for v in actions[w, i]]
+    raise ValueError(f"actions[{w}, {i}] is not finite: {vals} (world {w}, agent uav_{i}); "
+                     "pass finite values or set check_actions=False")
 
 
 class RelayEnv:
@@ -64,6 +67,7 @@ class RelayEnv:
         self._buf = {b: torch.zeros(n, dtype=dtypes[b], device=self.device) for b, n in self.layout.sizes.items()}
         self._fp = torch.from_numpy(self.layout.float_params()).to(self.device)
         self._ip = torch.from_numpy(self.layout.int_params()).to(self.device)
+        self._flag = torch.zeros(1, dtype=torch.int32, device=self.device)
         self._serial = W < SERIAL_BELOW
         self.obs_dim, self.state_dim = config.obs_dim, config.state_dim
         self._views = {name: self._view(name) for name in self.layout.regions}
@@ -100,13 +104,23 @@ class RelayEnv:
 
     def step(self, actions: torch.Tensor) -> StepResult:
         """Advance every world one step; finished worlds reset in the same step."""
-        check_actions(actions, self.num_worlds, self.config.n_uavs, self.config.check_actions)
+        check_action_shape(actions, self.num_worlds, self.config.n_uavs)
         if actions.dtype != torch.float32 or not actions.is_contiguous() or actions.device != self.device:
             actions = actions.to(device=self.device, dtype=torch.float32).contiguous()
         if actions.requires_grad:
             actions = actions.detach()  # Taichi would allocate a .grad for it
+        if self.config.check_actions and not self._all_finite(actions):
+            raise_non_finite(actions)  # before any world moved
         self._kernels.step_kernel(actions, *self._args(), self._serial)
         return self._result
+
+    def _all_finite(self, actions: torch.Tensor) -> bool:
+        if actions.numel() < TORCH_PARALLEL_GRAIN:
+            return bool(torch.isfinite(actions).all())
+        # Large batches in a kernel: a parallel torch op would leave OpenMP threads
+        # spinning, competing with the simulator's threads for the cores.
+        self._kernels.count_non_finite(actions, self._flag)
+        return self._flag[0].item() == 0
 
     def _args(self):
         b = self._buf

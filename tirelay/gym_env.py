@@ -78,7 +78,7 @@ class RelayGymEnv(gym.Env):
         elif not self._seeded:
             obs, _ = self._sim.reset(seed=fresh_seed(self.np_random))
         elif self._ended:
-            obs = self._res.obs  # the world began its next episode in that step
+            obs = self._res.obs  # the step that ended the last episode began this one
         else:
             obs, _ = self._sim.reset()
         self._seeded, self._ended = True, False
@@ -153,7 +153,7 @@ class RelayVectorEnv(VectorEnv):
     def _world_seeds(self, seed: int | list[int]) -> list[int]:
         n = self.num_envs
         if isinstance(seed, (int, np.integer)):
-            return int(seed)
+            return [int(seed) + i for i in range(n)]
         seeds = [int(s) for s in seed]
         if len(seeds) != n:
             raise ValueError(f"reset(seed=...) takes an int or a list of num_envs={n} ints, got {len(seeds)} seeds")

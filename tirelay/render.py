@@ -259,10 +259,12 @@ class Renderer:
     """Draws recorded frames. `frames`: Recorder.arrays() / Recorder.frames (T, V, ...).
 
     `size`: side of one world's tile in pixels (a frame of V worlds is rows*size x cols*size).
-    `trail_steps`: how many past steps of motion the trails show.
+    `trail_steps`: how many past steps of motion the trails show. `world_ids`: the env's
+    indices of the recorded worlds, for the headers (Recorder.worlds; default 0..V-1).
     """
 
-    def __init__(self, frames, config: RelayConfig, size: int = 720, trail_steps: int = 40) -> None:
+    def __init__(self, frames, config: RelayConfig, size: int = 720, trail_steps: int = 40,
+                 world_ids: list[int] | None = None) -> None:
         self.a = a = stack_frames(frames)
         self.config = config
         self.T, self.V = a["t"].shape
@@ -272,6 +274,9 @@ class Renderer:
                              f"n_uavs={config.n_uavs}, n_ground={config.n_ground}")
         if trail_steps < 0:
             raise ValueError(f"trail_steps must be >= 0, got {trail_steps}")
+        self.world_ids = list(range(self.V)) if world_ids is None else [int(w) for w in world_ids]
+        if len(self.world_ids) != self.V:
+            raise ValueError(f"world_ids names {len(self.world_ids)} worlds but the frames hold {self.V}")
         self.L = L = TileLayout(int(size))
         self.trail_steps = int(trail_steps)
         self.d = _Derived(a, config)
@@ -349,6 +354,10 @@ class Renderer:
         img[:L.header_px] = HEADER_BG
         x0, y0, m = L.map_x0, L.map_y0, L.map_px
         cv2.rectangle(img, (0, 0), (S - 1, S - 1), (200, 200, 200), 1)
+        km = self.config.area_m / 1000
+        label = f"map {km:g} x {km:g} km"
+        (tw, _), _ = cv2.getTextSize(label, FONT, L.font * 0.85, 1)
+        _text(img, label, (S - L.map_x0 - tw, 0.36 * L.header_px), L.font * 0.85)
         # legend: 2 rows x 4 items under the map
         f = 0.42 * S / 720
         items = [("uav", "UAV (heading)"), ("dead", "dead UAV"), ("gp_cov", "GP covered"),
@@ -484,7 +493,7 @@ class Renderer:
         roi = img[L.map_y0:L.map_y0 + m, L.map_x0:L.map_x0 + m]
         off = np.array([L.map_x0, L.map_y0])
         dash, gap = L.unit(0.016, 4), L.unit(0.011, 3)
-        t = max(1, round(0.0035 * L.size))
+        t = max(1, round(0.0028 * L.size))
         for pairs, probs, ends, colour in ((uu, a["p_uu"][k, v], self.uav_px, LINK_UU_BGR),
                                           (ug, a["p_ug"][k, v], self.gp_px, LINK_UG_BGR)):
             if len(pairs) == 0:
@@ -529,14 +538,11 @@ class Renderer:
             _text(img, f"{a['power_dbm'][k, v, i]:.0f}dBm", c + [1.1 * r, 1.0 * r], f)
 
     def _draw_header(self, img, k: int, v: int) -> None:
-        a, d, L, c = self.a, self.d, self.L, self.config
-        f, S = L.font, L.size
+        a, d, L = self.a, self.d, self.L
         line = L.header_px / 2
-        t = int(a["t"][k, v])
-        km = c.area_m / 1000
-        _text(img, f"world {v}  step {t}/{c.max_steps}  episode {int(d.episode[k, v])}", (L.map_x0, 0.72 * line), f)
-        _text(img, f"map {km:g} x {km:g} km", (S - L.map_x0 - 0.2 * S, 0.72 * line), f * 0.85)
+        _text(img, f"world {self.world_ids[v]}  step {int(a['t'][k, v])}/{self.config.max_steps}  "
+                   f"episode {int(d.episode[k, v])}", (L.map_x0, 0.72 * line), L.font)
         s = (f"reward {a['reward'][k, v]:+.2f} (return {d.ret[k, v]:+.1f})   coverage "
-             f"{100 * a['coverage'][k, v]:.0f}%   connectivity {100 * a['connectivity'][k, v]:.0f}%   "
+             f"{100 * a['coverage'][k, v]:.0f}%   relay connectivity {100 * a['connectivity'][k, v]:.0f}%   "
              f"energy {a['energy_mah'][k, v]:.1f} mAh ({d.energy[k, v]:.0f} total)")
-        _text(img, s, (L.map_x0, 1.72 * line), f * 0.8)
+        _text(img, s, (L.map_x0, 1.72 * line), L.font * 0.8)

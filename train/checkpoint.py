@@ -1,0 +1,154 @@
+"""Checkpoints: written atomically at iteration boundaries, read with `weights_only=True` only.
+
+A checkpoint holds the env and train configs, every replica's parameters, optimiser
+state, value normaliser, random generators, counters and the simulator's state buffers,
+so `--resume` continues a killed run exactly. `load_policy` turns one replica's actor
+into a `policy(env) -> (W, N, 3)` action function for evaluation and rendering.
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import torch
+
+from tirelay.config import RelayConfig
+from tirelay.io import atomic_write_bytes
+from tirelay.train.config import TrainConfig
+from tirelay.train.nets import Actor
+
+FORMAT = "tirelay-train-checkpoint"
+VERSION = 1
+CHECKPOINT_NAME = "checkpoint.pt"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file that is missing, corrupt, foreign or incompatible."""
+
+
+def save_checkpoint(path: Path, learner, extra: dict | None = None) -> None:
+    """Write `learner`'s full state (and `extra`, plain values) to `path` atomically."""
+    payload = {"format": FORMAT, "version": VERSION, "env_config": learner.env_config.to_dict(),
+               "train_config": {k: v for k, v in learner.tc.to_dict().items()},
+               "learner": learner.state_dict(), "extra": dict(extra or {})}
+    buf = io.BytesIO()
+    torch.save(payload, buf)
+    atomic_write_bytes(Path(path), buf.getvalue())
+
+
+def resolve_checkpoint_path(path: str | Path) -> Path:
+    """A checkpoint file, or a run folder holding `checkpoint.pt`."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / CHECKPOINT_NAME
+    if not p.exists():
+        raise CheckpointError(f"checkpoint not found: {p}")
+    return p
+
+
+def load_checkpoint(path: str | Path) -> dict:
+    """The checkpoint's payload; a clear CheckpointError for anything that is not one of ours."""
+    p = resolve_checkpoint_path(path)
+    try:
+        payload = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises many types for truncated/foreign files
+        first = str(e).strip().splitlines()[0] if str(e).strip() else ""
+        raise CheckpointError(f"{p} is not a readable tirelay checkpoint (corrupt, truncated or not a torch "
+                              f"file): {type(e).__name__}: {first[:200]}") from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        what = sorted(payload)[:8] if isinstance(payload, dict) else type(payload).__name__
+        raise CheckpointError(f"{p} is a torch file but not a tirelay training checkpoint (found {what})")
+    if payload.get("version") != VERSION:
+        raise CheckpointError(f"{p} has checkpoint version {payload.get('version')}, this tirelay reads {VERSION}")
+    for key in ("env_config", "train_config", "learner"):
+        if key not in payload:
+            raise CheckpointError(f"{p} is incomplete: no {key!r}")
+    return payload
+
+
+def configs_of(payload: dict) -> tuple[RelayConfig, TrainConfig]:
+    try:
+        return RelayConfig.from_dict(payload["env_config"]), TrainConfig.from_dict(payload["train_config"])
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"checkpoint configs are invalid: {e}") from None
+
+
+def current_obs(env) -> torch.Tensor:
+    """The observation the env would hand a policy now: (W, N, obs_dim)."""
+    obs = getattr(env, "obs", None)
+    if isinstance(obs, torch.Tensor):
+        return obs
+    if hasattr(env, "_result"):  # RelayEnv keeps its latest obs in the result views
+        return env._result.obs
+    if hasattr(env, "_observe"):  # ReferenceEnv
+        import numpy as np
+
+        return torch.from_numpy(np.stack([env._observe(w) for w in range(env.num_worlds)]))
+    raise TypeError(f"cannot read observations from {type(env).__name__}")
+
+
+class TrainedPolicy:
+    """One replica's actors as a policy: `policy(env)` -> (W, N, 3) float32 actions in env units.
+
+    Deterministic: the Gaussian means; otherwise samples (from its own generator). Only the
+    observation is used (decentralised execution), so it runs with any NFZ count."""
+
+    def __init__(self, actor: Actor, env_config: RelayConfig, deterministic: bool = True, seed: int = 0) -> None:
+        self.actor = actor.eval()
+        self.config = env_config
+        self.deterministic = deterministic
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def _check(self, env) -> None:
+        c = env.config
+        if c.n_uavs != self.actor.n_agents or c.obs_dim != self.actor.obs_dim:
+            raise ValueError(f"policy was trained for n_uavs={self.actor.n_agents}, obs_dim={self.actor.obs_dim} "
+                             f"(n_ground={self.config.n_ground}, obs_nfz={self.config.obs_nfz}); env has "
+                             f"n_uavs={c.n_uavs}, obs_dim={c.obs_dim} (n_ground={c.n_ground}, obs_nfz={c.obs_nfz})")
+
+    @torch.no_grad()
+    def __call__(self, env) -> torch.Tensor:
+        self._check(env)
+        obs = current_obs(env).to("cpu", torch.float32)
+        W, N, D = obs.shape
+        x = obs.transpose(0, 1)  # (N, W, D): member i (independent) or agent-major rows (shared)
+        x = x.reshape(N, W, D) if not self.actor.shared else x.reshape(1, N * W, D)
+        mean = self.actor.mean(x).view(N, W, 3)
+        a = mean
+        if not self.deterministic:
+            a = mean + self.actor.log_std.view(-1, 1, 3).exp() * torch.randn(mean.shape, generator=self.gen)
+        low = torch.tensor(env.config.action_low)
+        span = torch.tensor(env.config.action_high) - low
+        act = low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * span
+        return act.transpose(0, 1).contiguous()
+
+
+def replica_actor(payload: dict, replica: int) -> Actor:
+    """Replica `replica`'s actor(s) as a one-replica Actor."""
+    env_cfg, tc = configs_of(payload)
+    if not 0 <= replica < tc.seeds:
+        raise CheckpointError(f"replica {replica} is out of range: the checkpoint holds {tc.seeds} (0..{tc.seeds - 1})")
+    full = Actor(tc.seeds, env_cfg.n_uavs, env_cfg.obs_dim, tc.hidden, tc.layers, tc.activation,
+                 tc.log_std_init, tc.share_policy)
+    try:
+        full.load_state_dict(payload["learner"]["actor"])
+    except RuntimeError as e:
+        raise CheckpointError(f"checkpoint actor does not match its config: {str(e).splitlines()[0]}") from None
+    one = Actor(1, env_cfg.n_uavs, env_cfg.obs_dim, tc.hidden, tc.layers, tc.activation, tc.log_std_init,
+                tc.share_policy)
+    k = 1 if tc.share_policy else env_cfg.n_uavs
+    rows = slice(replica * k, (replica + 1) * k)
+    with torch.no_grad():
+        for p_one, p_full in zip(one.parameters(), full.parameters(), strict=True):
+            p_one.copy_(p_full[rows])
+    return one
+
+
+def load_policy(path: str | Path, replica: int = 0, deterministic: bool = True,
+                seed: int = 0) -> tuple[TrainedPolicy, RelayConfig]:
+    """(policy, env config it was trained on) from a checkpoint file or run folder.
+    `policy(env)` returns (W, N, 3) actions in env units for the env's current observations."""
+    payload = load_checkpoint(path)
+    env_cfg, _ = configs_of(payload)
+    return TrainedPolicy(replica_actor(payload, replica), env_cfg, deterministic, seed), env_cfg

@@ -1,0 +1,249 @@
+"""TrainConfig: every knob of MAPPO / Mix-Greedy MAPPO, typed, documented, validated.
+
+One source of truth: each field's docstring is its `--flag` help (`tirelay train --help`),
+each flag sets exactly one field, and a run folder's `config.toml` holds the resolved
+values under `[train]` next to the env's `[env]`.
+"""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import inspect
+import math
+import sys
+import textwrap
+from dataclasses import dataclass, fields
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from tirelay.config import RelayConfig
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+ALGOS = ("mixgreedy", "mappo")
+EPS_CORRECTIONS = ("none", "mixture", "drop")
+ACTIVATIONS = ("tanh", "relu")
+PAPER_EPS = 0.97  # the paper's best initial ε (§5, Fig. 10)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run: S independent replicas of the same algorithm (see docs/training.md)."""
+
+    # --- run ---
+    algo: str = "mixgreedy"
+    """'mixgreedy' (Mix-Greedy MAPPO, the paper's Algorithm 1) or 'mappo' (the same with ε = 0)."""
+    steps: int = 2_000_000
+    """Training budget in world-steps per replica (one world advanced one step = 1)."""
+    worlds: int = 1024
+    """Worlds stepped together per replica."""
+    seeds: int = 1
+    """S, independent replicas trained side by side in one process (own parameters, optimiser, RNG, worlds)."""
+    seed: int = 0
+    """Replica s uses seed + s for its worlds and its random draws; it reproduces a solo run with that seed."""
+
+    # --- PPO ---
+    rollout_steps: int = 32
+    """T, env steps per world collected per iteration (an iteration = T x worlds world-steps per replica)."""
+    epochs: int = 5
+    """Passes over each iteration's samples."""
+    minibatches: int = 2
+    """Minibatches per epoch (per replica; each holds T x worlds / minibatches world-steps)."""
+    lr: float = 5e-4
+    """Adam learning rate of the actors."""
+    critic_lr: float = 5e-4
+    """Adam learning rate of the critics."""
+    anneal_lr: bool = False
+    """Decay both learning rates linearly to 0 over the budget."""
+    adam_eps: float = 1e-5
+    """Adam epsilon."""
+    gamma: float = 0.99
+    """Discount factor."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    clip: float = 0.2
+    """PPO ratio clipping range."""
+    value_clip: float = 0.2
+    """Value clipping range around the rollout-time value, in normalised units; 0 turns value clipping off."""
+    ent_coef: float = 0.0
+    """Entropy bonus coefficient."""
+    max_grad_norm: float = 10.0
+    """Gradient-norm clip, per network of each replica and agent (MAPPO's max_grad_norm)."""
+    norm_adv: bool = True
+    """Normalise advantages per replica and agent over the live samples of an iteration."""
+    value_norm: bool = True
+    """Learn values of returns normalised by a running mean/std (MAPPO's ValueNorm)."""
+    value_norm_beta: float = 0.99999
+    """ValueNorm's running-average weight per update (one update per iteration)."""
+
+    # --- networks ---
+    hidden: int = 64
+    """Hidden units per layer, actors and critics."""
+    layers: int = 2
+    """Hidden layers, actors and critics."""
+    activation: str = "tanh"
+    """Hidden activation: 'tanh' or 'relu'."""
+    log_std_init: float = -0.5
+    """Initial log standard deviation of the Gaussian actors, in the normalised action space [-1, 1]^3."""
+    share_policy: bool = False
+    """One actor for all UAVs with a one-hot agent id (default: an independent actor per UAV, as the paper)."""
+    critic_per_agent: bool = False
+    """One centralised critic per UAV (the paper's literal layout); default: one per replica (same target V(s))."""
+
+    # --- Mix-Greedy exploration (Algorithm 1 lines 7-11, 16-17) ---
+    eps: float | None = None
+    """Initial ε: probability that a UAV's action is replaced by a uniform draw from the box (default 0.97 for mixgreedy, 0 for mappo)."""
+    eps_decay: float = 0.5
+    """ε <- max(eps_min, ε x eps_decay) every eps_decay_every world-steps."""
+    eps_min: float = 0.05
+    """Floor of ε."""
+    eps_decays: int = 10
+    """When eps_decay_every = 0: the number of decays spread evenly over the budget."""
+    eps_decay_every: int = 0
+    """World-steps per replica between decays; 0 = steps / eps_decays (resolved and saved)."""
+    eps_correction: str = "drop"
+    """How the policy loss treats replaced actions: 'none' (as if from π, the paper), 'mixture' (behaviour density ε·U + (1-ε)·π in the ratio), 'drop' (critic only)."""
+
+    # --- bookkeeping ---
+    checkpoint_every: int = 20
+    """Iterations between checkpoints (one is also written at the end)."""
+    tensorboard: bool = False
+    """Also write TensorBoard events (needs the tensorboard package)."""
+
+    def __post_init__(self) -> None:
+        eps = self.eps if self.eps is not None else (PAPER_EPS if self.algo == "mixgreedy" else 0.0)
+        object.__setattr__(self, "eps", float(eps))
+        if self.eps_decay_every == 0 and isinstance(self.steps, int) and isinstance(self.eps_decays, int) \
+                and self.steps > 0 and self.eps_decays > 0:
+            object.__setattr__(self, "eps_decay_every", max(1, self.steps // self.eps_decays))
+        self.validate()
+
+    # ------------------------------------------------------------- derived
+    @property
+    def seed_list(self) -> list[int]:
+        return [self.seed + s for s in range(self.seeds)]
+
+    @property
+    def iteration_steps(self) -> int:
+        """World-steps per replica in one iteration."""
+        return self.rollout_steps * self.worlds
+
+    @property
+    def iterations(self) -> int:
+        return math.ceil(self.steps / self.iteration_steps)
+
+    def epsilon(self, world_steps: int) -> float:
+        """ε after `world_steps` world-steps of a replica: max(eps_min, eps * eps_decay^k)."""
+        if self.eps == 0.0:
+            return 0.0
+        k = world_steps // self.eps_decay_every
+        return max(self.eps_min, self.eps * self.eps_decay ** k)
+
+    # ---------------------------------------------------------- validation
+    def validate(self) -> None:
+        def need(ok: bool, msg: str) -> None:
+            if not ok:
+                raise ValueError(msg)
+
+        for f in fields(self):
+            v = getattr(self, f.name)
+            want = _FIELD_KIND[f.name]
+            if want is int:
+                need(isinstance(v, int) and not isinstance(v, bool), f"{f.name} must be an integer, got {v!r}")
+            elif want is float:
+                need(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v),
+                     f"{f.name} must be a finite number, got {v!r}")
+            elif want is bool:
+                need(isinstance(v, bool), f"{f.name} must be true or false, got {v!r}")
+            elif want is str:
+                need(isinstance(v, str), f"{f.name} must be a string, got {v!r}")
+        need(self.algo in ALGOS, f"algo must be one of {ALGOS}, got {self.algo!r}")
+        need(self.algo != "mappo" or self.eps == 0.0,
+             f"algo 'mappo' is Mix-Greedy MAPPO with eps = 0, got eps={self.eps}; use --algo mixgreedy to explore")
+        need(self.eps_correction in EPS_CORRECTIONS,
+             f"eps_correction must be one of {EPS_CORRECTIONS}, got {self.eps_correction!r}")
+        need(self.activation in ACTIVATIONS, f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
+        for name in ("steps", "worlds", "seeds", "rollout_steps", "epochs", "minibatches", "hidden", "layers",
+                     "checkpoint_every", "eps_decays", "eps_decay_every"):
+            need(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
+        need(self.seed >= 0, f"seed must be >= 0, got {self.seed}")
+        need(self.rollout_steps * self.worlds >= self.minibatches,
+             f"minibatches={self.minibatches} exceeds the {self.rollout_steps * self.worlds} world-steps of an iteration")
+        for name in ("lr", "critic_lr", "adam_eps", "max_grad_norm"):
+            need(getattr(self, name) > 0, f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("clip", "value_clip", "ent_coef"):
+            need(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
+        for name in ("gamma", "gae_lambda", "eps", "eps_decay", "eps_min"):
+            need(0.0 <= getattr(self, name) <= 1.0, f"{name} must be in [0, 1], got {getattr(self, name)}")
+        need(0.0 < self.value_norm_beta < 1.0, f"value_norm_beta must be in (0, 1), got {self.value_norm_beta}")
+        need(self.eps_min <= self.eps or self.eps == 0.0,
+             f"eps_min={self.eps_min} is above the initial eps={self.eps}")
+        need(self.eps < 1.0 or self.eps_correction != "mixture",
+             "eps=1 leaves no policy samples; use eps < 1")
+
+    # --------------------------------------------------------- conversions
+    def replace(self, **changes: Any) -> "TrainConfig":
+        unknown = sorted(set(changes) - set(_FIELD_KIND))
+        if unknown:
+            raise ValueError(f"unknown TrainConfig field(s) {unknown}; known fields: {sorted(_FIELD_KIND)}")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
+        unknown = sorted(set(data) - set(_FIELD_KIND))
+        if unknown:
+            raise ValueError(f"unknown TrainConfig field(s) {unknown}; known fields: {sorted(_FIELD_KIND)}")
+        data = {k: float(v) if _FIELD_KIND[k] is float and isinstance(v, int) and not isinstance(v, bool) else v
+                for k, v in data.items()}
+        return cls(**data)
+
+
+_FIELD_KIND = {f.name: {"int": int, "float": float, "bool": bool, "str": str, "float | None": float}[f.type]
+               for f in fields(TrainConfig)}
+
+
+@lru_cache(maxsize=None)
+def field_docs(cls: type = TrainConfig) -> dict[str, str]:
+    """The docstring under each dataclass field (they are the CLI's help texts)."""
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body
+    docs = {}
+    for a, b in zip(body, body[1:]):
+        if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant) \
+                and isinstance(b.value.value, str):
+            docs[a.target.id] = " ".join(b.value.value.split())
+    return docs
+
+
+# ------------------------------------------------------------------ TOML
+def run_config_toml(env: RelayConfig, train: TrainConfig) -> str:
+    """The resolved run config: `[env]` (RelayConfig) and `[train]` (TrainConfig)."""
+    import tomli_w
+
+    train_d = {k: v for k, v in train.to_dict().items() if v is not None}
+    return "# tirelay training run: env = RelayConfig, train = TrainConfig\n" + tomli_w.dumps(
+        {"env": env.to_dict(), "train": train_d})
+
+
+def read_run_config(path: str | Path) -> tuple[RelayConfig, dict[str, Any]]:
+    """A TOML file's env config (top level or `[env]`) and its `[train]` table (a dict)."""
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"config file not found: {p}")
+    try:
+        data = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"config {p} is not valid TOML: {e}") from None
+    train = data.pop("train", {})
+    if not isinstance(train, dict):
+        raise ValueError(f"config {p}: [train] must be a table, got {train!r}")
+    env = data["env"] if isinstance(data.get("env"), dict) else data
+    return RelayConfig.from_dict(env), train

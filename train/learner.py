@@ -1,0 +1,327 @@
+"""MAPPO and Mix-Greedy MAPPO on the batched RelayEnv: S independent replicas in one process.
+
+One iteration = `collect()` (T env steps of every world, actions from the decentralised
+actors, a share ε replaced by uniform box draws) then `update()` (centralised values,
+GAE, PPO epochs over minibatches). Every tensor has the replica first; replicas meet
+only in batched matmuls and in losses that are sums of per-replica means, so replica s
+of a population trains exactly like a solo run with seed `seed + s`.
+
+Layouts (S replicas, N UAVs, T steps, Wr worlds per replica):
+    agent data  (S, N, T, Wr, ...)   obs, actions, log-densities, alive, replaced
+    world data  (S, T, Wr, ...)      state, reward, done, truncated, episode totals
+The env's world w = s * Wr + j is world j of replica s (`tirelay.rng.world_seeds`).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import torch
+
+from tirelay.config import RelayConfig
+from tirelay.env import RelayEnv
+from tirelay.types import TERM_NAMES
+from tirelay.train.config import TrainConfig
+from tirelay.train.explore import behaviour_log_prob, replace_actions
+from tirelay.train.gae import gae, next_values_for
+from tirelay.train.nets import Actor, Critic, clip_grad_norm_per_member, gaussian_log_prob
+from tirelay.train.valuenorm import ValueNorm
+
+# per-replica metrics of one iteration (metrics.csv columns after the bookkeeping ones)
+EPISODE_COLUMNS = ("episodes", "return_mean", "return_std", *TERM_NAMES, "coverage", "connectivity",
+                   "energy_mah", "nfz_violations", "live_uavs")
+LEARN_COLUMNS = ("eps", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "explained_var",
+                 "actor_grad_norm", "critic_grad_norm")
+
+
+class Learner:
+    """S replicas of (Mix-Greedy) MAPPO with their env (S x worlds worlds)."""
+
+    def __init__(self, env_config: RelayConfig, tc: TrainConfig) -> None:
+        self.env_config, self.tc = env_config, tc
+        self.S, self.Wr, self.N, self.T = S, Wr, N, T = tc.seeds, tc.worlds, env_config.n_uavs, tc.rollout_steps
+        self.env = RelayEnv(env_config, S * Wr, seed=tc.seed_list)
+        D, Ds = self.env.obs_dim, self.env.state_dim
+        self.C = N if tc.critic_per_agent else 1  # critics per replica
+        self.gens = [torch.Generator().manual_seed(s) for s in tc.seed_list]
+        self.actor = Actor(S, N, D, tc.hidden, tc.layers, tc.activation, tc.log_std_init, tc.share_policy)
+        self.critic = Critic(S, self.C, Ds, tc.hidden, tc.layers, tc.activation)
+        for s, g in enumerate(self.gens):  # each replica's parameters come from its own stream
+            self.actor.init_replica(s, g)
+            self.critic.init_replica(s, g)
+        self.opt = torch.optim.Adam([{"params": list(self.actor.parameters()), "lr": tc.lr},
+                                     {"params": list(self.critic.parameters()), "lr": tc.critic_lr}],
+                                    eps=tc.adam_eps)
+        self.value_norm = ValueNorm(self.critic.pop, tc.value_norm_beta, enabled=tc.value_norm)
+        self.iteration = 0
+        self.env_steps = 0  # world-steps per replica so far
+        self.low = torch.tensor(env_config.action_low)
+        self.span = torch.tensor(env_config.action_high) - self.low
+        self.timings = {"env": 0.0, "policy": 0.0, "update": 0.0}
+
+        f32 = dict(dtype=torch.float32)
+        self.obs = torch.zeros(S, N, T, Wr, D, **f32)
+        self.act = torch.zeros(S, N, T, Wr, 3, **f32)
+        self.logp = torch.zeros(S, N, T, Wr, **f32)  # log π_old(a)
+        self.logb = torch.zeros(S, N, T, Wr, **f32)  # log of the behaviour density (mixture only)
+        self.alive = torch.zeros(S, N, T, Wr, dtype=torch.bool)  # the UAV acted in this step
+        self.replaced = torch.zeros(S, N, T, Wr, dtype=torch.bool)
+        self.noise = torch.zeros(S, N, T, Wr, 3, **f32)
+        self.coin = torch.zeros(S, N, T, Wr, **f32)
+        self.unif = torch.zeros(S, N, T, Wr, 3, **f32)
+        self.state = torch.zeros(S, T + 1, Wr, Ds, **f32)
+        self.final_state = torch.zeros(S, T, Wr, Ds, **f32)
+        self.reward = torch.zeros(S, T, Wr, **f32)
+        self.done = torch.zeros(S, T, Wr, dtype=torch.bool)
+        self.truncated = torch.zeros(S, T, Wr, dtype=torch.bool)
+        self.ep = {k: torch.zeros(S, T, Wr, **f32) for k in
+                   ("return", "length", "coverage", "connectivity", "energy_mah", "nfz_violations", "live_uavs")}
+        self.ep_terms = torch.zeros(S, T, Wr, len(TERM_NAMES), **f32)
+        self.eps_t = torch.zeros(T, **f32)
+        self.env_act = torch.zeros(S * Wr, N, 3, **f32)
+
+    # ------------------------------------------------------------------ rollout
+    def _std_view(self) -> torch.Tensor:
+        """exp(log_std) broadcastable to (S, N, Wr, 3)."""
+        return self.actor.log_std.detach().view(self.S, -1, 1, 3)
+
+    @torch.no_grad()
+    def collect(self) -> None:
+        """T steps of every world into the buffers (actions from π, a share ε replaced)."""
+        tc, S, N, T, Wr = self.tc, self.S, self.N, self.T, self.Wr
+        t0 = time.perf_counter()
+        eps = [tc.epsilon(self.env_steps + t * Wr) for t in range(T)]
+        self.eps_t.copy_(torch.tensor(eps))
+        for s, g in enumerate(self.gens):  # every random draw of replica s from its own generator
+            torch.randn(self.noise.shape[1:], generator=g, out=self.noise[s])
+            if max(eps) > 0:
+                torch.rand(self.coin.shape[1:], generator=g, out=self.coin[s])
+                torch.rand(self.unif.shape[1:], generator=g, out=self.unif[s])
+        log_std = self._std_view()
+        std = log_std.exp()
+        env, info = self.env, self.env.info
+        obs_now = env._result.obs.view(S, Wr, N, -1).transpose(1, 2)  # (S, N, Wr, D) views of env buffers
+        state_now = env._result.state.view(S, Wr, -1)
+        alive_now = env.alive.view(S, Wr, N).transpose(1, 2)
+        t_env = 0.0
+        for t in range(T):
+            obs = self.obs[:, :, t]
+            obs.copy_(obs_now)
+            self.state[:, t].copy_(state_now)
+            self.alive[:, :, t].copy_(alive_now)
+            mean = self.actor.mean(obs.reshape(self.actor.pop, -1, obs.shape[-1])).view(S, N, Wr, 3)
+            a = mean + std * self.noise[:, :, t]
+            if eps[t] > 0:
+                a, rep = replace_actions(a, self.coin[:, :, t], self.unif[:, :, t], eps[t])
+                self.replaced[:, :, t] = rep
+            else:
+                self.replaced[:, :, t] = False
+            self.act[:, :, t] = a
+            logp = gaussian_log_prob(a, mean, log_std)
+            self.logp[:, :, t] = logp
+            if tc.eps_correction == "mixture":
+                self.logb[:, :, t] = behaviour_log_prob(logp, a, eps[t])
+            scaled = self.low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * self.span
+            self.env_act.view(S, Wr, N, 3).copy_(scaled.transpose(1, 2))
+            t1 = time.perf_counter()
+            res = env.step(self.env_act)
+            t_env += time.perf_counter() - t1
+            self.reward[:, t] = res.reward.view(S, Wr)
+            self.done[:, t] = info["done"].view(S, Wr)
+            self.truncated[:, t] = res.truncated.view(S, Wr)
+            self.final_state[:, t] = info["final_state"].view(S, Wr, -1)
+            ep = self.ep
+            ep["return"][:, t] = info["episode_return"].view(S, Wr)
+            ep["length"][:, t] = info["episode_length"].view(S, Wr)
+            ep["coverage"][:, t] = info["episode_coverage"].view(S, Wr)
+            ep["connectivity"][:, t] = info["episode_connectivity"].view(S, Wr)
+            ep["energy_mah"][:, t] = info["episode_energy_mah"].view(S, Wr)
+            ep["nfz_violations"][:, t] = info["episode_nfz_violations"].view(S, Wr)
+            ep["live_uavs"][:, t] = info["live_uavs"].view(S, Wr)
+            self.ep_terms[:, t] = info["episode_terms"].view(S, Wr, -1)
+        self.state[:, T].copy_(state_now)
+        self.env_steps += T * Wr
+        self.timings["env"] += t_env
+        self.timings["policy"] += time.perf_counter() - t0 - t_env
+
+    # ------------------------------------------------------------------- update
+    def _values(self, state: torch.Tensor) -> torch.Tensor:
+        """state (S, ..., Ds) -> denormalised values (S, C, ...)."""
+        S, C = self.S, self.C
+        lead = state.shape[1:-1]
+        x = state.reshape(S, -1, state.shape[-1])
+        if C > 1:
+            x = x[:, None].expand(S, C, *x.shape[1:]).reshape(S * C, x.shape[1], x.shape[2])
+        v = self.value_norm.denormalize(self.critic(x))
+        return v.view(S, C, *lead)
+
+    def _lr_frac(self) -> float:
+        return max(0.0, 1.0 - self.iteration / self.tc.iterations) if self.tc.anneal_lr else 1.0
+
+    def update(self) -> dict[str, torch.Tensor]:
+        """GAE and PPO epochs on the collected rollout; (S,) diagnostics."""
+        t0 = time.perf_counter()
+        tc, S, N, T, Wr, C = self.tc, self.S, self.N, self.T, self.Wr, self.C
+        with torch.no_grad():
+            values = self._values(self.state)  # (S, C, T+1, Wr)
+            final_values = torch.zeros(S, C, T, Wr)
+            ts = self.truncated.any(2).any(0).nonzero()[:, 0]
+            if len(ts):
+                final_values[:, :, ts] = self._values(self.final_state[:, ts])
+            trunc, done = self.truncated[:, None], self.done[:, None]
+            nxt = next_values_for(values[:, :, :T], values[:, :, T], final_values, trunc, done & ~trunc)
+            adv, ret = gae(self.reward[:, None], values[:, :, :T], nxt, done, tc.gamma, tc.gae_lambda)
+            v_old = values[:, :, :T]
+            explained = 1 - (ret - v_old).flatten(1).var(1) / ret.flatten(1).var(1).clamp_min(1e-8)
+            self.value_norm.update(ret.reshape(S * C, -1))
+            ret_n = self.value_norm.normalize(ret.reshape(S * C, -1))
+            v_old_n = self.value_norm.normalize(v_old.reshape(S * C, -1))
+
+            # actor samples: member p of (P_a, B_a); independent (S*N, T*Wr), shared (S, N*T*Wr)
+            Pa = self.actor.pop
+            adv_a = adv.expand(S, N, T, Wr).reshape(Pa, -1)
+            mask = self.alive if tc.eps_correction != "drop" else self.alive & ~self.replaced
+            mask = mask.reshape(Pa, -1).float()
+            if tc.norm_adv:
+                cnt = mask.sum(1, keepdim=True).clamp_min(1.0)
+                mu = (adv_a * mask).sum(1, keepdim=True) / cnt
+                var = (((adv_a - mu) ** 2) * mask).sum(1, keepdim=True) / cnt
+                adv_a = (adv_a - mu) / (var.sqrt() + 1e-8)
+            weight = (self.logp - self.logb).exp().reshape(Pa, -1) if tc.eps_correction == "mixture" else None
+            obs = self.obs.view(Pa, -1, self.obs.shape[-1])
+            act = self.act.view(Pa, -1, 3)
+            logp_old = self.logp.view(Pa, -1)
+            states = self.state[:, :T].reshape(S, T * Wr, -1)
+
+        frac = self._lr_frac()
+        self.opt.param_groups[0]["lr"] = tc.lr * frac
+        self.opt.param_groups[1]["lr"] = tc.critic_lr * frac
+        Ba, Bc = obs.shape[1], T * Wr
+        stats = {k: torch.zeros(Pa) for k in ("policy_loss", "approx_kl", "clip_frac", "actor_grad_norm")}
+        stats.update({k: torch.zeros(S * C) for k in ("value_loss", "critic_grad_norm")})
+        a_off = (torch.arange(Pa) * Ba)[:, None]
+        c_off = (torch.arange(S) * Bc)[:, None]
+        actor_params, critic_params = list(self.actor.parameters()), list(self.critic.parameters())
+        n_mb = 0
+        for _ in range(tc.epochs):
+            perm_c, perm_a = self._permutations(Ba, Bc)
+            for mb_c, mb_a in zip(torch.tensor_split(perm_c, tc.minibatches, dim=1),
+                                  torch.tensor_split(perm_a, tc.minibatches, dim=1)):
+                ia = (mb_a + a_off).reshape(-1)
+                m = mask.view(-1)[ia].view(Pa, -1)
+                a_b = act.reshape(-1, 3)[ia].view(Pa, -1, 3)
+                agent = (mb_a // (T * Wr)) if self.actor.shared else None
+                mean = self.actor.mean(obs.reshape(-1, obs.shape[-1])[ia].view(Pa, -1, obs.shape[-1]), agent)
+                logp = self.actor.log_prob(a_b, mean)
+                log_ratio = logp - logp_old.reshape(-1)[ia].view(Pa, -1)
+                ratio = log_ratio.exp()
+                A = adv_a.reshape(-1)[ia].view(Pa, -1)
+                surr = -torch.min(ratio * A, ratio.clamp(1 - tc.clip, 1 + tc.clip) * A)
+                if weight is not None:
+                    surr = surr * weight.reshape(-1)[ia].view(Pa, -1)
+                cnt = m.sum(1).clamp_min(1.0)
+                pl = (surr * m).sum(1) / cnt
+                loss = (pl - tc.ent_coef * self.actor.entropy()).sum()
+
+                ic = (mb_c + c_off).reshape(-1)
+                x = states.reshape(-1, states.shape[-1])[ic].view(S, -1, states.shape[-1])
+                if C > 1:
+                    x = x[:, None].expand(S, C, *x.shape[1:]).reshape(S * C, x.shape[1], x.shape[2])
+                icm = (mb_c.repeat_interleave(C, 0) + (torch.arange(S * C) * Bc)[:, None]).reshape(-1)
+                R = ret_n.reshape(-1)[icm].view(S * C, -1)
+                v = self.critic(x)
+                vl = (v - R) ** 2
+                if tc.value_clip > 0:
+                    vo = v_old_n.reshape(-1)[icm].view(S * C, -1)
+                    vl = torch.max(vl, (vo + (v - vo).clamp(-tc.value_clip, tc.value_clip) - R) ** 2)
+                vl = 0.5 * vl.mean(1)
+                loss = loss + vl.sum()
+
+                self.opt.zero_grad(set_to_none=True)
+                loss.backward()
+                gn_a = clip_grad_norm_per_member(actor_params, tc.max_grad_norm)
+                gn_c = clip_grad_norm_per_member(critic_params, tc.max_grad_norm)
+                self.opt.step()
+                with torch.no_grad():
+                    stats["policy_loss"] += pl
+                    stats["value_loss"] += vl
+                    stats["approx_kl"] += (((ratio - 1) - log_ratio) * m).sum(1) / cnt
+                    stats["clip_frac"] += (((ratio - 1).abs() > tc.clip).float() * m).sum(1) / cnt
+                    stats["actor_grad_norm"] += gn_a
+                    stats["critic_grad_norm"] += gn_c
+                n_mb += 1
+        self.iteration += 1
+        out = {k: self._per_replica(v / n_mb) for k, v in stats.items()}
+        out["entropy"] = self._per_replica(self.actor.entropy().detach())
+        out["explained_var"] = explained
+        out["eps"] = self.eps_t[-1].expand(S).clone()
+        self.timings["update"] += time.perf_counter() - t0
+        return out
+
+    def _permutations(self, Ba: int, Bc: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-replica shuffles (each from the replica's generator): critic (S, Bc), actors (P_a, Ba)."""
+        perm_c, perm_a = [], []
+        for g in self.gens:
+            pc = torch.randperm(Bc, generator=g)
+            perm_c.append(pc)
+            perm_a.append(torch.randperm(Ba, generator=g) if Ba != Bc else pc)
+        perm_c, perm_a = torch.stack(perm_c), torch.stack(perm_a)
+        if not self.actor.shared:  # N actors of a replica see the same world-steps
+            perm_a = perm_a.repeat_interleave(self.N, 0)
+        return perm_c, perm_a
+
+    def _per_replica(self, x: torch.Tensor) -> torch.Tensor:
+        """(S x k,) member values -> (S,) means."""
+        return x.view(self.S, -1).mean(1)
+
+    # ---------------------------------------------------------------- metrics
+    def episode_metrics(self) -> dict[str, torch.Tensor]:
+        """(S,) metrics of the episodes that finished in the last rollout (NaN where none)."""
+        done = self.done.float().flatten(1)
+        n = done.sum(1)
+        cnt = n.clamp_min(1.0)
+        nan = torch.full_like(n, math.nan)
+
+        def mean(x: torch.Tensor) -> torch.Tensor:
+            return torch.where(n > 0, (x.flatten(1) * done).sum(1) / cnt, nan)
+
+        out = {"episodes": n}
+        r = mean(self.ep["return"])
+        out["return_mean"] = r
+        var = ((self.ep["return"].flatten(1) - r[:, None]) ** 2 * done).sum(1) / (cnt - 1).clamp_min(1.0)
+        out["return_std"] = torch.where(n > 1, var.sqrt(), nan)
+        per_step = self.ep_terms / self.ep["length"].clamp_min(1.0)[..., None]
+        for k, name in enumerate(TERM_NAMES):
+            out[name] = mean(per_step[..., k])
+        for name in ("coverage", "connectivity", "energy_mah", "nfz_violations", "live_uavs"):
+            out[name] = mean(self.ep[name])  # episode means (coverage, connectivity), totals, final count
+        return out
+
+    def iterate(self) -> dict[str, torch.Tensor]:
+        """One collect + update; (S,) per-replica metrics (episode ones and learning ones)."""
+        self.collect()
+        out = self.episode_metrics()
+        out.update(self.update())
+        return out
+
+    # ------------------------------------------------------------- state dict
+    def state_dict(self) -> dict:
+        return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+                "optimizer": self.opt.state_dict(), "value_norm": self.value_norm.state_dict(),
+                "generators": [g.get_state() for g in self.gens], "iteration": self.iteration,
+                "env_steps": self.env_steps, "env_buffers": {k: v.clone() for k, v in self.env._buf.items()}}
+
+    def load_state_dict(self, d: dict) -> None:
+        self.actor.load_state_dict(d["actor"])
+        self.critic.load_state_dict(d["critic"])
+        self.opt.load_state_dict(d["optimizer"])
+        self.value_norm.load_state_dict(d["value_norm"])
+        for g, st in zip(self.gens, d["generators"], strict=True):
+            g.set_state(st)
+        self.iteration, self.env_steps = int(d["iteration"]), int(d["env_steps"])
+        for k, v in d["env_buffers"].items():
+            if self.env._buf[k].shape != v.shape:
+                raise ValueError(f"checkpoint env buffer {k!r} has shape {tuple(v.shape)}, this run needs "
+                                 f"{tuple(self.env._buf[k].shape)} (different worlds, seeds or env config)")
+            self.env._buf[k].copy_(v)

@@ -1,0 +1,137 @@
+"""Population networks: P independent MLPs in one module, evaluated with one batched matmul per layer.
+
+Every weight has a leading population dimension P (replicas x agents for independent
+actors, replicas for a shared actor or critic), so S seeds of N agents cost the same
+Python as one. Inputs are (P, B, in), outputs (P, B, out).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+LOG_2PI = math.log(2 * math.pi)
+
+
+def gaussian_log_prob(actions: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """Diagonal Gaussian log-density summed over the last dim (log_std broadcasts)."""
+    z = (actions - mean) * torch.exp(-log_std)
+    return (-0.5 * z * z - log_std).sum(-1) - 0.5 * actions.shape[-1] * LOG_2PI
+
+
+class PopMLP(nn.Module):
+    """P MLPs `in -> hidden x layers -> out`. weights[k]: (P, in_k, out_k); biases[k]: (P, 1, out_k)."""
+
+    def __init__(self, pop: int, sizes: list[int], activation: str = "tanh") -> None:
+        super().__init__()
+        self.pop, self.sizes = pop, list(sizes)
+        self.weights = nn.ParameterList(nn.Parameter(torch.empty(pop, i, o)) for i, o in zip(sizes, sizes[1:]))
+        self.biases = nn.ParameterList(nn.Parameter(torch.zeros(pop, 1, o)) for o in sizes[1:])
+        self.act = torch.tanh if activation == "tanh" else torch.relu
+
+    def init_member(self, p: int, gen: torch.Generator, out_gain: float, extra_in: torch.Tensor | None = None) -> None:
+        """Orthogonal init of member p (hidden gain sqrt(2), last layer `out_gain`, biases 0).
+
+        `extra_in` (n, hidden) is initialised as further input rows of the first layer
+        (the one-hot agent id's weights: the first layer is orthogonal over obs + id)."""
+        with torch.no_grad():
+            for k, w in enumerate(self.weights):
+                gain = out_gain if k == len(self.weights) - 1 else math.sqrt(2)
+                if k == 0 and extra_in is not None:
+                    full = torch.empty(w.shape[1] + extra_in.shape[0], w.shape[2])
+                    nn.init.orthogonal_(full, gain, generator=gen)
+                    w[p].copy_(full[:w.shape[1]])
+                    extra_in.copy_(full[w.shape[1]:])
+                else:
+                    nn.init.orthogonal_(w[p], gain, generator=gen)
+                self.biases[k][p].zero_()
+
+    def forward(self, x: torch.Tensor, first_bias: torch.Tensor | None = None) -> torch.Tensor:
+        """x: (P, B, in) -> (P, B, out). `first_bias` (P, B, hidden) is added to the first layer."""
+        last = len(self.weights) - 1
+        for k, (w, b) in enumerate(zip(self.weights, self.biases)):
+            if k == 0 and first_bias is not None:
+                b = b + first_bias
+            x = torch.baddbmm(b, x, w)
+            if k < last:
+                x = self.act(x)
+        return x
+
+
+class Actor(nn.Module):
+    """Diagonal Gaussian policies over the normalised action box [-1, 1]^3.
+
+    Independent: P = S x N members, member s*N + i is UAV i of replica s.
+    Shared: P = S members, each with a per-agent first-layer bias = the weights of a
+    one-hot agent id appended to the observation. log_std is state-independent.
+    """
+
+    def __init__(self, seeds: int, n_agents: int, obs_dim: int, hidden: int, layers: int, activation: str,
+                 log_std_init: float, shared: bool, act_dim: int = 3) -> None:
+        super().__init__()
+        self.seeds, self.n_agents, self.shared, self.obs_dim = seeds, n_agents, shared, obs_dim
+        self.pop = seeds if shared else seeds * n_agents
+        self.mlp = PopMLP(self.pop, [obs_dim] + [hidden] * layers + [act_dim], activation)
+        self.agent_bias = nn.Parameter(torch.zeros(self.pop, n_agents, hidden)) if shared else None
+        self.log_std = nn.Parameter(torch.full((self.pop, 1, act_dim), float(log_std_init)))
+
+    def init_replica(self, s: int, gen: torch.Generator) -> None:
+        members = [s] if self.shared else range(s * self.n_agents, (s + 1) * self.n_agents)
+        for p in members:
+            extra = self.agent_bias.data[p] if self.shared else None
+            self.mlp.init_member(p, gen, out_gain=0.01, extra_in=extra)
+
+    def mean(self, obs: torch.Tensor, agent: torch.Tensor | None = None) -> torch.Tensor:
+        """obs (P, B, obs_dim) -> action means (P, B, 3). Shared: `agent` (P, B) long ids,
+        or None when B = N x b is laid out agent-major (agent i owns rows i*b .. (i+1)*b)."""
+        bias = None
+        if self.shared:
+            if agent is None:
+                P, B, _ = obs.shape
+                bias = self.agent_bias[:, :, None, :].expand(P, self.n_agents, B // self.n_agents, -1)
+                bias = bias.reshape(P, B, -1)
+            else:
+                bias = torch.gather(self.agent_bias, 1, agent[..., None].expand(-1, -1, self.agent_bias.shape[2]))
+        return self.mlp(obs, bias)
+
+    def log_prob(self, actions: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
+        """Gaussian log-density of (P, B, 3) actions, summed over the 3 dims -> (P, B)."""
+        return gaussian_log_prob(actions, mean, self.log_std)
+
+    def entropy(self) -> torch.Tensor:
+        """(P,) entropy of each member's Gaussian (state-independent)."""
+        return (self.log_std[:, 0, :] + 0.5 * (1.0 + LOG_2PI)).sum(-1)
+
+
+class Critic(nn.Module):
+    """Centralised value functions on the global state: P = S (one per replica) or S x N (per agent).
+    Outputs are in ValueNorm's normalised units when value normalisation is on."""
+
+    def __init__(self, seeds: int, per_agent: int, state_dim: int, hidden: int, layers: int,
+                 activation: str) -> None:
+        super().__init__()
+        self.seeds, self.per_agent = seeds, per_agent
+        self.pop = seeds * per_agent
+        self.mlp = PopMLP(self.pop, [state_dim] + [hidden] * layers + [1], activation)
+
+    def init_replica(self, s: int, gen: torch.Generator) -> None:
+        for p in range(s * self.per_agent, (s + 1) * self.per_agent):
+            self.mlp.init_member(p, gen, out_gain=1.0)
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        """state (P, B, state_dim) -> values (P, B)."""
+        return self.mlp(state)[..., 0]
+
+
+def clip_grad_norm_per_member(params: list[nn.Parameter], max_norm: float) -> torch.Tensor:
+    """Clip the gradient of each population member separately (replicas never share a clip).
+    Every param has the population first; returns the (P,) norms before clipping."""
+    grads = [p.grad for p in params if p.grad is not None]
+    sq = torch.stack([g.reshape(g.shape[0], -1).pow(2).sum(1) for g in grads]).sum(0)
+    norm = sq.sqrt()
+    scale = (max_norm / (norm + 1e-6)).clamp(max=1.0)
+    for g in grads:
+        g.mul_(scale.view(-1, *([1] * (g.dim() - 1))))
+    return norm
