@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
+import sys
 from pathlib import Path
 
 import cv2
@@ -255,8 +255,12 @@ def test_bad_render_arguments_are_reported(argv, message, capsys):
     assert message in capsys.readouterr().err
 
 
-@pytest.mark.skipif(importlib.util.find_spec("tirelay.train.checkpoint") is not None,
-                    reason="the trainer's checkpoint module exists")
-def test_checkpoint_without_trainer_is_a_clear_error(tmp_path, capsys):
+def test_checkpoint_without_trainer_is_a_clear_error(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "tirelay.train.checkpoint", None)  # as if not written yet
     assert main(["render", "--checkpoint", str(tmp_path / "p.pt")]) == 2
     assert "--checkpoint needs the trainer (tirelay.train.checkpoint), not available" in capsys.readouterr().err
+
+
+def test_missing_checkpoint_is_reported(tmp_path, capsys):
+    assert main(["render", "--checkpoint", str(tmp_path / "nowhere.pt")]) == 2
+    assert "checkpoint" in capsys.readouterr().err

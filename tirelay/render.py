@@ -493,7 +493,7 @@ class Renderer:
         roi = img[L.map_y0:L.map_y0 + m, L.map_x0:L.map_x0 + m]
         off = np.array([L.map_x0, L.map_y0])
         dash, gap = L.unit(0.016, 4), L.unit(0.011, 3)
-        t = max(1, round(0.0028 * L.size))
+        t = max(2, round(0.0028 * L.size))
         for pairs, probs, ends, colour in ((uu, a["p_uu"][k, v], self.uav_px, LINK_UU_BGR),
                                           (ug, a["p_ug"][k, v], self.gp_px, LINK_UG_BGR)):
             if len(pairs) == 0:

@@ -89,8 +89,6 @@ def _load_source(args):
             if e.name in ("tirelay.train", "tirelay.train.checkpoint"):
                 raise ValueError("--checkpoint needs the trainer (tirelay.train.checkpoint), not available") from None
             raise
-        if not Path(args.checkpoint).exists():
-            raise FileNotFoundError(f"checkpoint not found: {args.checkpoint}")
         policy, config = load_policy(args.checkpoint)
         return policy, config.with_overrides(args.overrides), f"checkpoint {args.checkpoint}"
     from tirelay.policies import make_policy

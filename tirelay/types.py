@@ -48,7 +48,13 @@ FINAL_KEYS = ("final_obs", "final_state", "episode_return", "episode_length", "e
 
 class StepResult(NamedTuple):
     """One batched step. obs: (W, N, obs_dim) float32; state: (W, state_dim) float32;
-    reward: (W,) float32; terminated: (W, N) bool; truncated: (W,) bool; info: see INFO_DOC."""
+    reward: (W,) float32; terminated: (W, N) bool; truncated: (W,) bool; info: see INFO_DOC.
+
+    For a world that finished in this step (info["done"]), reward, terminated, truncated
+    and the per-step info belong to the finished episode's last step, while obs and state
+    are the new episode's first (same-step autoreset; the old ones are in final_obs and
+    final_state).
+    """
 
     obs: torch.Tensor
     state: torch.Tensor

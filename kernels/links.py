@@ -1,0 +1,140 @@
+"""Links between UAVs and GPs, and the relay graph they form (model-notes "One step", 5-6).
+
+Taichi twins of `link_probs_ug`, `link_probs_uu` and `relay_connectivity` in
+`tirelay/reference_parts.py`. Per-world scratch and outputs live in the env's buffers.
+"""
+
+from tirelay import rng as R
+from tirelay.kernels.layout import FP
+from tirelay.kernels.physics import fspl_rayleigh_db, link_prob, shadowing_db
+from tirelay.kernels.regions import INF, I_M, I_N, O, f32, u8
+from tirelay.kernels.runtime import ti
+
+
+@ti.func
+def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template()):
+    """UAV-GP links. Returns (r_dist, r_comm, coverage, active UAVs)."""
+    N, M = ip[I_N], ip[I_M]
+    area, alt = fp[FP["area_m"]], fp[FP["uav_altitude_m"]]
+    fspl_c, sigma, g_ant = fp[FP["fspl_const_db"]], fp[FP["sigma_ag_db"]], fp[FP["g_ant_db"]]
+    th, sc, thr = fp[FP["rssi_th_dbm"]], fp[FP["rssi_scale_db"]], fp[FP["link_threshold"]]
+    o_pos, o_gp = ip[O["uav_pos"]] + w * N * 2, ip[O["gp_pos"]] + w * M * 2
+    o_act = ip[O["scratch_active"]] + w * N
+    n_active = 0
+    for i in range(N):
+        n_active += is_[o_act + i]
+    dist_sum, comm_sum, n_covered = 0.0, 0.0, 0
+    for j in range(M):
+        gx, gy = fs[o_gp + 2 * j], fs[o_gp + 2 * j + 1]
+        best_p, min_h = 0.0, INF
+        covered = 0
+        for i in range(N):
+            p = 0.0
+            est = 0
+            if is_[o_act + i] == 1:
+                dx = ti.cast(fs[o_pos + 2 * i], ti.f64) - gx
+                dy = ti.cast(fs[o_pos + 2 * i + 1], ti.f64) - gy
+                h = ti.sqrt(dx * dx + dy * dy) * area
+                d2 = ti.max(h * h + alt * alt, 1.0)
+                item = i * M + j
+                loss = (fspl_rayleigh_db(d2, fspl_c, key, R.S_FADE_AG, item)
+                        + shadowing_db(key, R.S_SHADOW_AG, item, sigma))
+                rssi = fs[ip[O["power_dbm"]] + w * N + i] + g_ant - loss
+                p = link_prob(rssi, th, sc)
+                if p >= thr:
+                    est = 1
+                    covered = 1
+                best_p = ti.max(best_p, p)
+                min_h = ti.min(min_h, h)
+            fo[ip[O["p_ug"]] + (w * N + i) * M + j] = f32(p)
+            bo[ip[O["link_ug"]] + (w * N + i) * M + j] = u8(est)
+        bo[ip[O["covered"]] + w * M + j] = u8(covered)
+        n_covered += covered
+        dist_sum += min_h
+        comm_sum += best_p
+    r_dist, r_comm = 0.0, 0.0
+    if n_active > 0:
+        d_safe, d_max = fp[FP["d_safe_ag_m"]], fp[FP["d_max_ag_m"]]
+        r_dist = ti.min(ti.max((d_max - dist_sum / M) / (d_max - d_safe), 0.0), 1.0)
+        r_comm = comm_sum / M
+    return r_dist, r_comm, ti.cast(n_covered, ti.f64) / M
+
+
+@ti.func
+def air_air_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template()) -> ti.f64:
+    """UAV-UAV links (weaker direction counts). Returns r_uav."""
+    N = ip[I_N]
+    area, fspl_c, sigma, g_ant = fp[FP["area_m"]], fp[FP["fspl_const_db"]], fp[FP["sigma_aa_db"]], fp[FP["g_ant_db"]]
+    th, sc, thr = fp[FP["rssi_th_dbm"]], fp[FP["rssi_scale_db"]], fp[FP["link_threshold"]]
+    d_safe, d_max = fp[FP["d_safe_uu_m"]], fp[FP["d_max_uu_m"]]
+    o_pos, o_act, o_pow = ip[O["uav_pos"]] + w * N * 2, ip[O["scratch_active"]] + w * N, ip[O["power_dbm"]] + w * N
+    o_p, o_l = ip[O["p_uu"]] + w * N * N, ip[O["link_uu"]] + w * N * N
+    for a in range(N * N):
+        fo[o_p + a] = f32(0.0)
+        bo[o_l + a] = u8(0)
+    pair_sum = 0.0
+    n_pairs = 0
+    for i in range(N):
+        for j in range(i + 1, N):
+            if is_[o_act + i] == 1 and is_[o_act + j] == 1:
+                dx = ti.cast(fs[o_pos + 2 * i], ti.f64) - fs[o_pos + 2 * j]
+                dy = ti.cast(fs[o_pos + 2 * i + 1], ti.f64) - fs[o_pos + 2 * j + 1]
+                h = ti.sqrt(dx * dx + dy * dy) * area
+                d = ti.max(h, 1.0)
+                ij, ji = i * N + j, j * N + i
+                rssi_ij = fs[o_pow + i] + g_ant - (
+                    fspl_rayleigh_db(d * d, fspl_c, key, R.S_FADE_AA, ij)
+                    + shadowing_db(key, R.S_SHADOW_AA, ij, sigma))
+                rssi_ji = fs[o_pow + j] + g_ant - (
+                    fspl_rayleigh_db(d * d, fspl_c, key, R.S_FADE_AA, ji)
+                    + shadowing_db(key, R.S_SHADOW_AA, ji, sigma))
+                p = ti.min(link_prob(rssi_ij, th, sc), link_prob(rssi_ji, th, sc))
+                fo[o_p + ij] = f32(p)
+                fo[o_p + ji] = f32(p)
+                if p >= thr:
+                    bo[o_l + ij] = u8(1)
+                    bo[o_l + ji] = u8(1)
+                n_pairs += 1
+                if h < d_safe:
+                    pair_sum += -1.0
+                elif h > d_max:
+                    pair_sum += -0.5
+                else:
+                    pair_sum += p
+    r_uav = 0.0
+    if n_pairs > 0:
+        r_uav = pair_sum / n_pairs
+    return r_uav
+
+
+@ti.func
+def relay_connectivity(w, is_: ti.template(), bo: ti.template(), ip: ti.template()) -> ti.f64:
+    """Fraction of GP pairs joined through established links (GPs are endpoints only)."""
+    N, M = ip[I_N], ip[I_M]
+    o_lab = ip[O["scratch_label"]] + w * N
+    o_uu, o_ug, o_mask = ip[O["link_uu"]] + w * N * N, ip[O["link_ug"]] + w * N * M, ip[O["scratch_gpmask"]] + w * M
+    for i in range(N):
+        is_[o_lab + i] = i
+    changed = 1
+    while changed == 1:  # min-label propagation over UAV-UAV links
+        changed = 0
+        for i in range(N):
+            for j in range(N):
+                if bo[o_uu + i * N + j] != 0 and is_[o_lab + j] < is_[o_lab + i]:
+                    is_[o_lab + i] = is_[o_lab + j]
+                    changed = 1
+    for j in range(M):
+        mask = 0
+        for i in range(N):
+            if bo[o_ug + i * M + j] != 0:
+                mask |= 1 << is_[o_lab + i]
+        is_[o_mask + j] = mask
+    joined = 0
+    for j in range(M):
+        for k in range(j + 1, M):
+            if (is_[o_mask + j] & is_[o_mask + k]) != 0:
+                joined += 1
+    conn = 0.0
+    if M > 1:
+        conn = ti.cast(joined, ti.f64) / (M * (M - 1) / 2)
+    return conn

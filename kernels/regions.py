@@ -1,0 +1,27 @@
+"""Slots of the int parameter block as compile-time constants, and small casts.
+
+`O[name]` is the slot in `ip` holding the offset of region `name` (see layout.py).
+"""
+
+from tirelay.kernels.layout import IP
+from tirelay.kernels.runtime import ti
+
+MODE_BLOCK = 1
+MODE_DESTROY = 2
+INF = 1e300
+
+# int slots, as compile-time constants
+I_N, I_M, I_K, I_C, I_D, I_S = IP["N"], IP["M"], IP["K"], IP["C"], IP["D"], IP["S"]
+I_OBS_NFZ, I_MODE, I_MAX_STEPS, I_TRIES = IP["OBS_NFZ"], IP["MODE"], IP["MAX_STEPS"], IP["SPAWN_TRIES"]
+I_K_LO, I_K_HI = IP["K_LO"], IP["K_HI"]
+O = {name[4:].lower(): idx for name, idx in IP.items() if name.startswith("OFF_")}
+
+
+@ti.func
+def f32(x):
+    return ti.cast(x, ti.f32)
+
+
+@ti.func
+def u8(x):
+    return ti.cast(x, ti.u8)

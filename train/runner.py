@@ -1,0 +1,97 @@
+"""A training run in a folder: config.toml, metrics.csv, checkpoint.pt, learning_curve.png.
+
+`train()` refuses a non-empty folder unless resuming; resuming loads the last checkpoint
+(written only at iteration boundaries) and continues exactly where it left off.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+from tirelay.config import RelayConfig
+from tirelay.io import atomic_write_text
+from tirelay.train.checkpoint import CHECKPOINT_NAME, configs_of, load_checkpoint, save_checkpoint
+from tirelay.train.config import TrainConfig, run_config_toml
+from tirelay.train.learner import Learner
+from tirelay.train.logger import MetricsLog, plot_learning_curve
+
+# TrainConfig fields that a resumed run may change (the rest define the run).
+RESUMABLE_CHANGES = ("steps", "checkpoint_every", "tensorboard")
+
+
+def prepare_resume(run_dir: Path, changes: dict, env_changes: bool) -> tuple[RelayConfig, TrainConfig, dict]:
+    """Configs of the run to resume, with the allowed `changes` applied; clear errors otherwise."""
+    ckpt = Path(run_dir) / CHECKPOINT_NAME
+    if not ckpt.exists():
+        raise FileNotFoundError(f"nothing to resume in {run_dir}: no {CHECKPOINT_NAME} (start a new run without --resume)")
+    payload = load_checkpoint(ckpt)
+    env_cfg, tc = configs_of(payload)
+    if env_changes:
+        raise ValueError("--config/--set cannot change a resumed run's env; it continues with the env in "
+                         f"{run_dir / 'config.toml'}")
+    bad = {k: v for k, v in changes.items() if k not in RESUMABLE_CHANGES and getattr(tc, k) != v}
+    if bad:
+        k = sorted(bad)[0]
+        raise ValueError(f"--resume continues the saved run: {k} is {getattr(tc, k)!r} there, got {bad[k]!r}; "
+                         f"only {', '.join(RESUMABLE_CHANGES)} may change on resume")
+    tc = tc.replace(**{k: v for k, v in changes.items() if k in RESUMABLE_CHANGES})
+    return env_cfg, tc, payload
+
+
+def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConfig | None = None,
+          resume: bool = False, resume_changes: dict | None = None, env_changes: bool = False,
+          progress: bool = True, stop_after: int | None = None) -> Learner:
+    """Train in `run_dir`. `stop_after` (tests): return after that many iterations of this call,
+    as if the process had been killed there (no final checkpoint or plot)."""
+    run_dir = Path(run_dir)
+    if resume:
+        env_cfg, tc, payload = prepare_resume(run_dir, resume_changes or {}, env_changes)
+    else:
+        if run_dir.exists() and any(run_dir.iterdir()):
+            held = ", ".join(sorted(p.name for p in run_dir.iterdir())[:5])
+            raise ValueError(f"run folder {run_dir} is not empty (holds {held}); pass --resume to continue "
+                             "that run, or choose another --out")
+        run_dir.mkdir(parents=True, exist_ok=True)
+        payload = None
+    atomic_write_text(run_dir / "config.toml", run_config_toml(env_cfg, tc))
+
+    learner = Learner(env_cfg, tc)
+    wall = 0.0
+    if payload is not None:
+        learner.load_state_dict(payload["learner"])
+        wall = float(payload["extra"].get("wall_s", 0.0))
+    log = MetricsLog(run_dir, resume_iteration=learner.iteration if resume else None, tensorboard=tc.tensorboard)
+    seeds = tc.seed_list
+    from tqdm import tqdm
+
+    bar = tqdm(total=tc.steps, initial=min(learner.env_steps, tc.steps), unit="step", unit_scale=True,
+               dynamic_ncols=True, disable=not progress, desc=f"{tc.algo} x{tc.seeds}")
+    done_here = 0
+    last_return = math.nan
+    try:
+        while learner.env_steps < tc.steps:
+            t0 = time.perf_counter()
+            m = learner.iterate()
+            dt = time.perf_counter() - t0
+            wall += dt
+            sps = tc.seeds * tc.iteration_steps / dt
+            metrics = {k: [float(x) for x in v.tolist()] for k, v in m.items()}
+            log.write(learner.iteration, seeds, learner.env_steps, wall, sps, metrics)
+            finished = [r for r in metrics["return_mean"] if not math.isnan(r)]
+            if finished:
+                last_return = sum(finished) / len(finished)
+            bar.update(min(learner.env_steps, tc.steps) - bar.n)
+            bar.set_postfix(sps=f"{sps:,.0f}", ret=f"{last_return:.1f}", eps=f"{metrics['eps'][0]:.3f}")
+            if learner.iteration % tc.checkpoint_every == 0:
+                save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
+            done_here += 1
+            if stop_after is not None and done_here >= stop_after:
+                return learner
+    finally:
+        bar.close()
+        log.close()
+    save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
+    plot_learning_curve(run_dir, title=f"{tc.algo} ({tc.seeds} seed{'s' if tc.seeds > 1 else ''})")
+    return learner
