@@ -210,6 +210,12 @@ def test_h264_without_pyav_says_what_to_install(tmp_path, no_pyav):
         open_video(tmp_path / "d.mp4", 10, 64, 64, "h264")
 
 
+def test_render_command_asks_for_pyav_before_simulating_when_h264_is_forced(tmp_path, no_pyav, capsys):
+    assert main(["render", "--codec", "h264", "--out", str(tmp_path / "h.mp4")]) == 2
+    captured = capsys.readouterr()
+    assert "pip install av" in captured.err and "recorded" not in captured.out
+
+
 def test_odd_frame_sides_are_padded_to_even(tmp_path):
     with open_video(tmp_path / "e.mp4", 10, 121, 81, "auto") as v:
         for _ in range(3):
@@ -259,6 +265,37 @@ def test_checkpoint_without_trainer_is_a_clear_error(tmp_path, capsys, monkeypat
     monkeypatch.setitem(sys.modules, "tirelay.train.checkpoint", None)  # as if not written yet
     assert main(["render", "--checkpoint", str(tmp_path / "p.pt")]) == 2
     assert "--checkpoint needs the trainer (tirelay.train.checkpoint), not available" in capsys.readouterr().err
+
+
+def test_checkpoint_policy_runs_on_its_own_config(tmp_path, monkeypatch):
+    import types
+
+    from tirelay.policies import make_policy
+
+    trained = RelayConfig(n_uavs=2, n_ground=3)
+    seen = {}
+
+    def load_policy(path):
+        hover = make_policy("hover", trained)
+        seen["path"] = path
+
+        def policy(env):
+            seen["n_uavs"] = env.config.n_uavs
+            return hover(env)
+
+        return policy, trained
+
+    monkeypatch.setitem(sys.modules, "tirelay.train.checkpoint", types.SimpleNamespace(load_policy=load_policy))
+    snap = tmp_path / "c.png"
+    rc = main(["render", "--checkpoint", "run/ck.pt", "--worlds", "1", "--steps", "3", "--size", "200",
+               "--snapshot", str(snap), "--set", "max_steps=50"])
+    assert rc == 0 and snap.exists()
+    assert seen == {"path": "run/ck.pt", "n_uavs": 2}
+
+
+def test_config_file_does_not_combine_with_checkpoint(capsys):
+    assert main(["render", "--checkpoint", "x.pt", "--config", "c.toml"]) == 2
+    assert "--config does not combine with --checkpoint" in capsys.readouterr().err
 
 
 def test_missing_checkpoint_is_reported(tmp_path, capsys):

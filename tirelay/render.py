@@ -26,7 +26,6 @@ alpha masks and blended once per kind per frame.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -91,40 +90,53 @@ def grid_shape(n_tiles: int) -> tuple[int, int]:
     return math.ceil(n_tiles / cols), cols
 
 
-@dataclass(frozen=True)
+MIN_FONT = 0.34  # Hershey simplex at this scale has ~7 px capitals: the smallest we call readable
+TITLE_TEMPLATE = "world 15  step 1000/1000  episode 10      map 10 x 10 km"
+METRICS_TEMPLATES = (  # the metrics line, or two lines where one would be too small
+    ("reward +0.00 (return +000.0)   coverage 100%   relay connectivity 100%   energy 00.0 mAh (00000 total)",),
+    ("reward +0.00 (return +000.0)   energy 00.0 mAh (00000 total)", "coverage 100%   relay connectivity 100%"))
+LEGEND = (("uav", "UAV (heading)"), ("dead", "dead UAV"), ("gp_cov", "GP covered"), ("gp", "GP not covered"),
+          ("ug", "UAV-GP link"), ("uu", "UAV-UAV link"), ("nfz", "no-fly zone"), ("bat", "battery, dBm"))
+
+
+def _text_w(text: str, scale: float = 1.0) -> int:
+    return cv2.getTextSize(text, FONT, scale, 1)[0][0]
+
+
+def _fit(texts, width: float, scale: float) -> float:
+    """`scale`, raised to MIN_FONT on small tiles, lowered so every text fits `width`."""
+    return min(max(scale, MIN_FONT), width / max(_text_w(t) for t in texts))
+
+
 class TileLayout:
-    """Where things go in a `size` x `size` tile; all lengths scale with the tile."""
+    """Where things go in a `size` x `size` tile: header (title + metrics), map square,
+    visit scale and UAV names right of it, legend under it. Lengths scale with the tile;
+    fonts too, but never below MIN_FONT where they fit (small tiles get a 2-line metrics
+    header and a 3-column legend)."""
 
-    size: int
-
-    def __post_init__(self) -> None:
-        if not 120 <= self.size <= 4096:
-            raise ValueError(f"tile size must be in [120, 4096] pixels, got {self.size}")
-
-    @property
-    def header_px(self) -> int:
-        return round(0.08 * self.size)
-
-    @property
-    def legend_px(self) -> int:
-        return round(0.085 * self.size)
-
-    @property
-    def map_px(self) -> int:
-        return self.size - self.header_px - self.legend_px
-
-    @property
-    def map_x0(self) -> int:
-        return round(0.025 * self.size)
-
-    @property
-    def map_y0(self) -> int:
-        return self.header_px
-
-    @property
-    def font(self) -> float:
-        """Font scale of the header (readable at 720 px: ~12 px capitals)."""
-        return 0.5 * self.size / 720
+    def __init__(self, size: int) -> None:
+        if not 120 <= size <= 4096:
+            raise ValueError(f"tile size must be in [120, 4096] pixels, got {size}")
+        S = self.size = int(size)
+        self.map_x0 = round(0.025 * S)
+        pad, width = max(2, round(0.01 * S)), S - 2 * self.map_x0
+        self.title_font = _fit([TITLE_TEMPLATE], width, 0.55 * S / 720)
+        one = _fit(METRICS_TEMPLATES[0], width, 0.45 * S / 720)
+        self.metrics_lines = METRICS_TEMPLATES[0] if one >= MIN_FONT else METRICS_TEMPLATES[1]
+        self.metrics_font = _fit(self.metrics_lines, width, 0.45 * S / 720)
+        cap = lambda f: 22 * f  # noqa: E731 - Hershey simplex capital height at scale f
+        self.baselines = [pad + cap(self.title_font)]
+        for _ in self.metrics_lines:
+            self.baselines.append(self.baselines[-1] + 0.8 * cap(self.title_font) + cap(self.metrics_font))
+        self.header_px = round(self.baselines[-1] + 0.9 * cap(self.metrics_font))
+        self.legend_cols = 4 if _fit([t for _, t in LEGEND], width / 4 - 0.07 * S, 0.42 * S / 720) >= MIN_FONT else 3
+        self.legend_font = _fit([t for _, t in LEGEND], width / self.legend_cols - 0.07 * S, 0.42 * S / 720)
+        rows = math.ceil(len(LEGEND) / self.legend_cols)
+        self.legend_row_px = max(0.035 * S, 1.9 * cap(self.legend_font))
+        self.legend_px = round(rows * self.legend_row_px + pad)
+        self.map_px = min(S - self.header_px - self.legend_px, round(0.86 * S))
+        self.map_y0 = self.header_px
+        self.label_font = _fit(["1000"], S - self.map_x0 - self.map_px - 0.05 * S, 0.36 * S / 720)
 
     def unit(self, frac: float, lo: float = 1.0) -> float:
         """A length of `frac` map sides in pixels, at least `lo`."""
@@ -356,24 +368,20 @@ class Renderer:
         cv2.rectangle(img, (0, 0), (S - 1, S - 1), (200, 200, 200), 1)
         km = self.config.area_m / 1000
         label = f"map {km:g} x {km:g} km"
-        (tw, _), _ = cv2.getTextSize(label, FONT, L.font * 0.85, 1)
-        _text(img, label, (S - L.map_x0 - tw, 0.36 * L.header_px), L.font * 0.85)
-        # legend: 2 rows x 4 items under the map
-        f = 0.42 * S / 720
-        items = [("uav", "UAV (heading)"), ("dead", "dead UAV"), ("gp_cov", "GP covered"),
-                 ("gp", "GP not covered"), ("ug", "UAV-GP link"), ("uu", "UAV-UAV link"),
-                 ("nfz", "no-fly zone"), ("bat", "battery, dBm")]
-        cw, rh = (S - 2 * x0) / 4, L.legend_px / 2
-        for n, (kind, label) in enumerate(items):
-            cx = x0 + (n % 4) * cw + 0.04 * S
-            cy = y0 + m + (n // 4 + 0.55) * rh
-            c = np.array([cx, cy])
+        f = L.title_font * 0.85
+        _text(img, label, (S - L.map_x0 - _text_w(label, f), L.baselines[0]), f)
+        # legend under the map, row by row
+        f, fl = L.legend_font, L.label_font
+        cols, rh = L.legend_cols, L.legend_row_px
+        cw = (S - 2 * x0) / cols
+        for n, (kind, text) in enumerate(LEGEND):
+            c = np.array([x0 + (n % cols) * cw + 0.03 * S, y0 + m + (n // cols + 0.6) * rh])
             self._legend_icon(img, kind, c, 0.016 * S)
-            _text(img, label, (cx + 0.03 * S, cy + 0.006 * S), f)
+            _text(img, text, (c[0] + 0.03 * S, c[1] + 11 * f), f)
         # visit-count scale, right of the map
         bx, bw = x0 + m + 0.02 * S, max(4, round(0.018 * S))
         by0, by1 = y0 + 0.06 * m, y0 + 0.5 * m
-        _text(img, "visits", (bx - 0.01 * S, by0 - 0.012 * S), f * 0.9)
+        _text(img, "visits", (bx - 0.01 * S, by0 - 0.012 * S), fl)
         cap = self.visit_cap
         rows = np.arange(int(by0), int(by1))
         level = 1 - (rows - by0) / (by1 - by0)
@@ -383,13 +391,13 @@ class Renderer:
         for count in (1, 10, 100, 1000):
             if count <= cap:
                 yy = by1 - (by1 - by0) * math.log1p(count) / math.log1p(cap)
-                _text(img, str(count), (bx + bw + 3, yy + 0.006 * S), f * 0.8)
+                _text(img, str(count), (bx + bw + 3, yy + 0.006 * S), fl)
         # UAV colours, below the scale
         for i in range(self.N):
             yy = y0 + 0.58 * m + i * min(0.045 * S, 0.4 * m / max(self.N, 1))
             c = np.array([bx + 0.012 * S, yy])
             cv2.fillPoly(img, [_fix(_dart(c, np.array([0.0, -1.0]), 0.014 * S))], uav_colour(i), AA, SHIFT)
-            _text(img, f"uav_{i}", (bx + 0.03 * S, yy + 0.006 * S), f * 0.8)
+            _text(img, f"uav_{i}", (bx + 0.03 * S, yy + 0.006 * S), fl)
         return img
 
     def _legend_icon(self, img, kind: str, c: np.ndarray, r: float) -> None:
@@ -494,8 +502,9 @@ class Renderer:
         off = np.array([L.map_x0, L.map_y0])
         dash, gap = L.unit(0.016, 4), L.unit(0.011, 3)
         t = max(2, round(0.0028 * L.size))
-        for pairs, probs, ends, colour in ((uu, a["p_uu"][k, v], self.uav_px, LINK_UU_BGR),
-                                          (ug, a["p_ug"][k, v], self.gp_px, LINK_UG_BGR)):
+        # UAV-UAV links last: fewer, and the relay backbone should not hide under GP links
+        for pairs, probs, ends, colour in ((ug, a["p_ug"][k, v], self.gp_px, LINK_UG_BGR),
+                                          (uu, a["p_uu"][k, v], self.uav_px, LINK_UU_BGR)):
             if len(pairs) == 0:
                 continue
             mask = np.zeros((m, m), np.uint8)  # alpha of this link kind, blended once
@@ -519,7 +528,7 @@ class Renderer:
         a, L = self.a, self.L
         r = L.unit(0.021, 5)
         bw, bh = L.unit(0.05, 8), L.unit(0.008, 3)
-        f = 0.36 * L.size / 720
+        f = L.label_font
         for i in range(self.N):
             c = self.uav_px[k, v, i]
             if not a["alive"][k, v, i]:
@@ -539,10 +548,14 @@ class Renderer:
 
     def _draw_header(self, img, k: int, v: int) -> None:
         a, d, L = self.a, self.d, self.L
-        line = L.header_px / 2
-        _text(img, f"world {self.world_ids[v]}  step {int(a['t'][k, v])}/{self.config.max_steps}  "
-                   f"episode {int(d.episode[k, v])}", (L.map_x0, 0.72 * line), L.font)
-        s = (f"reward {a['reward'][k, v]:+.2f} (return {d.ret[k, v]:+.1f})   coverage "
-             f"{100 * a['coverage'][k, v]:.0f}%   relay connectivity {100 * a['connectivity'][k, v]:.0f}%   "
-             f"energy {a['energy_mah'][k, v]:.1f} mAh ({d.energy[k, v]:.0f} total)")
-        _text(img, s, (L.map_x0, 1.72 * line), L.font * 0.8)
+        title = f"world {self.world_ids[v]}  step {int(a['t'][k, v])}/{self.config.max_steps}  " \
+                f"episode {int(d.episode[k, v])}"
+        _text(img, title, (L.map_x0, L.baselines[0]), L.title_font)
+        values = {"reward": f"reward {a['reward'][k, v]:+.2f} (return {d.ret[k, v]:+.1f})",
+                  "coverage": f"coverage {100 * a['coverage'][k, v]:.0f}%   relay connectivity "
+                              f"{100 * a['connectivity'][k, v]:.0f}%",
+                  "energy": f"energy {a['energy_mah'][k, v]:.1f} mAh ({d.energy[k, v]:.0f} total)"}
+        lines = ([f"{values['reward']}   {values['coverage']}   {values['energy']}"] if len(L.metrics_lines) == 1
+                 else [f"{values['reward']}   {values['energy']}", values["coverage"]])
+        for text, y in zip(lines, L.baselines[1:]):
+            _text(img, text, (L.map_x0, y), L.metrics_font)

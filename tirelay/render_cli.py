@@ -169,23 +169,26 @@ def write_video(renderer, path: str, fps: float, codec: str = "auto", progress: 
 # ----------------------------------------------------------------- commands
 def cmd_render(args) -> int:
     from tirelay.render import Renderer
-    from tirelay.video import VideoWriterError, write_png
+    from tirelay.video import VideoWriterError, check_codec, write_png
 
     _check_args(args)
     out = args.out or (None if args.snapshot else DEFAULT_OUT)
-    policy, config, source = _load_source(args)
     snap_steps = _parse_steps(args.snapshot_steps, args.steps + 1) if args.snapshot else []
-    arrays = record(config, policy, args.worlds, args.steps, args.seed)
-    renderer = Renderer(arrays, config, size=args.size, trail_steps=args.trail)
-    h, w, _ = renderer.frame_shape
-    print(f"recorded {renderer.T} frames of {args.worlds} world(s) ({source}, seed {args.seed}); "
-          f"tiles {renderer.rows}x{renderer.cols} of {args.size} px")
-    if out:
-        try:
+    try:
+        if out:
+            check_codec(args.codec)  # before the rollout, not after
+        policy, config, source = _load_source(args)
+        arrays = record(config, policy, args.worlds, args.steps, args.seed)
+        renderer = Renderer(arrays, config, size=args.size, trail_steps=args.trail)
+        print(f"recorded {renderer.T} frames of {args.worlds} world(s) ({source}, seed {args.seed}); "
+              f"tiles {renderer.rows}x{renderer.cols} of {args.size} px")
+        if out:
             video = write_video(renderer, out, args.fps, args.codec)
-        except VideoWriterError as e:
-            print(f"tirelay render: error: {e}", file=sys.stderr)
-            return 1
+    except VideoWriterError as e:  # not a ValueError: cli.main would not print it
+        print(f"tirelay render: error: {e}", file=sys.stderr)
+        return 2
+    h, w, _ = renderer.frame_shape
+    if out:
         size_mb = Path(out).stat().st_size / 1e6
         print(f"wrote {out}: {w}x{h}, {video.frames} frames at {args.fps:g} fps ({video.frames / args.fps:.1f} s), "
               f"{size_mb:.1f} MB; writer: {video.description}")

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 CODECS = ("auto", "h264", "mp4v")
-INSTALL_HINT = "pip install av  (or: pip install -e '.[video]')"
+INSTALL_HINT = "pip install av, or pip install -e '.[video]'"
 
 
 class VideoWriterError(RuntimeError):
@@ -43,6 +43,15 @@ def pyav_h264_available() -> bool:
     except ImportError:
         return False
     return bool({"libx264", "h264"} & set(av.codecs_available))
+
+
+def check_codec(codec: str) -> None:
+    """Fail early (before any frame is drawn) where `codec` cannot be written here."""
+    if codec not in CODECS:
+        raise ValueError(f"codec must be one of {CODECS}, got {codec!r}")
+    if codec == "h264" and not pyav_h264_available():
+        raise VideoWriterError(f"H.264 needs PyAV with an H.264 encoder, which is not installed. Install PyAV "
+                               f"({INSTALL_HINT}), or choose the mp4v codec.")
 
 
 def _even(bgr: np.ndarray) -> np.ndarray:
@@ -154,7 +163,7 @@ class VideoWriter:
                 why.append("PyAV (with an H.264 encoder) is not installed")
             if codec == "h264":
                 raise VideoWriterError(f"cannot write H.264 to {self.path}: {'; '.join(why)}. "
-                                       f"Install it ({INSTALL_HINT}), or choose the mp4v codec.")
+                                       f"Install PyAV ({INSTALL_HINT}), or choose the mp4v codec.")
         try:
             return _OpenCVMp4v(*args)
         except VideoWriterError as e:

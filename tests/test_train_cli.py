@@ -1,0 +1,84 @@
+"""The train/eval/bench commands: flags map to TrainConfig fields, clear errors, the run folder's files."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tirelay.cli import build_parser, main
+from tirelay.train.config import TrainConfig, field_docs, read_run_config
+
+SMALL = ["--set", "n_uavs=2", "--set", "n_ground=3", "--set", "max_steps=10"]
+TINY = ["--worlds", "8", "--rollout-steps", "5", "--epochs", "1", "--hidden", "8", "--no-progress"]
+
+
+def test_every_train_config_field_has_a_flag_and_a_docstring():
+    parser = build_parser()
+    train = parser._subparsers._group_actions[0].choices["train"]
+    dests = {a.dest for a in train._actions}
+    for name in TrainConfig.__dataclass_fields__:
+        assert name in dests, name
+        assert field_docs(TrainConfig).get(name), name
+
+
+def test_train_writes_the_run_folder_and_refuses_to_overwrite_it(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["train", "--algo", "mixgreedy", "--steps", "1e2", "--seeds", "2", "--out", str(out),
+            "--no-share-policy", "--eps-correction", "mixture", *TINY, *SMALL]
+    assert main(argv) == 0
+    for name in ("config.toml", "metrics.csv", "checkpoint.pt", "learning_curve.png"):
+        assert (out / name).exists(), name
+    env, table = read_run_config(out / "config.toml")
+    assert env.n_uavs == 2 and env.max_steps == 10
+    tc = TrainConfig.from_dict(table)
+    assert (tc.steps, tc.seeds, tc.worlds, tc.eps, tc.eps_correction) == (100, 2, 8, 0.97, "mixture")
+    lines = (out / "metrics.csv").read_text().splitlines()
+    assert len(lines) == 1 + 2 * 3  # header + 3 iterations x 2 seeds
+    capsys.readouterr()
+    assert main(argv) == 2
+    assert "not empty" in capsys.readouterr().err
+    # --resume of a finished run with a larger budget continues it
+    assert main(["train", "--out", str(out), "--resume", "--steps", "200", "--no-progress"]) == 0
+    assert len((out / "metrics.csv").read_text().splitlines()) == 1 + 2 * 5
+
+
+def test_tensorboard_without_the_package_is_a_clear_error(tmp_path, capsys):
+    pytest.importorskip("torch")
+    try:
+        import tensorboard  # noqa: F401
+        pytest.skip("tensorboard is installed here")
+    except ImportError:
+        pass
+    assert main(["train", "--steps", "40", "--out", str(tmp_path / "tb"), "--tensorboard", *TINY, *SMALL]) == 2
+    assert "needs the tensorboard package" in capsys.readouterr().err
+
+
+def test_eval_of_builtin_policies_writes_json_with_confidence_intervals(tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    assert main(["eval", "--policy", "random", "hover", "--episodes", "20", "--json", str(out), *SMALL]) == 0
+    data = json.loads(out.read_text())
+    for name in ("random", "hover"):
+        r = data["metrics"][name]["return"]
+        assert r["n"] == 20 and r["ci95"] > 0
+        assert {"coverage", "connectivity", "energy_mah", "nfz_violations", "r_comm"} <= set(data["metrics"][name])
+
+
+def test_eval_of_a_checkpoint_on_other_nfz_counts_and_all_replicas(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["train", "--algo", "mappo", "--steps", "40", "--seeds", "2", "--out", str(out), *TINY, *SMALL]) == 0
+    js = tmp_path / "e.json"
+    assert main(["eval", "--checkpoint", str(out), "--replica", "all", "--episodes", "10", "--set", "n_nfz=13",
+                 "--deterministic", "--json", str(js)]) == 0
+    data = json.loads(js.read_text())
+    assert data["config"]["n_nfz"] == 13 and len(data["metrics"]) == 2
+    assert data["across_replicas"]["return"]["n"] == 2
+    assert main(["eval", "--checkpoint", str(out), "--seed", "1", "--episodes", "4"]) == 2
+    assert "training seeds" in capsys.readouterr().err
+
+
+def test_bad_flag_values_are_reported_with_the_value(tmp_path, capsys):
+    assert main(["train", "--steps", "100", "--out", str(tmp_path / "x"), "--eps", "1.5", *TINY]) == 2
+    assert "eps must be in [0, 1], got 1.5" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train", "--steps", "2.5", "--out", str(tmp_path / "y")])

@@ -1,0 +1,203 @@
+"""`tirelay train`, `tirelay eval` and `tirelay bench train` (registered via tirelay.cli.EXTENSIONS)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from dataclasses import fields
+from pathlib import Path
+
+from tirelay.train.config import ACTIVATIONS, ALGOS, EPS_CORRECTIONS, TrainConfig, field_docs, read_run_config
+
+TRAIN_EPILOG = """\
+examples:
+  tirelay train --algo mixgreedy --steps 2e6 --worlds 1024 --seeds 4 --out runs/mg
+  tirelay train --algo mappo --steps 2e6 --seeds 4 --out runs/mappo --set n_nfz=[1,9]
+  tirelay train --out runs/mg --resume            # continue a killed run from its last checkpoint
+  tirelay eval --checkpoint runs/mg --replica all --episodes 1000 --set n_nfz=13
+
+Every flag sets the TrainConfig field of the same name (underscores for dashes); a
+--config TOML file may hold env fields (top level or [env]) and a [train] table, and
+flags override it. The run folder's config.toml is the resolved config of both.
+"""
+
+_CHOICES = {"algo": ALGOS, "eps_correction": EPS_CORRECTIONS, "activation": ACTIVATIONS}
+
+
+def _int_arg(text: str) -> int:
+    """Integers, also written as 2e6 or 2_000_000."""
+    try:
+        v = float(text.replace("_", ""))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if not math.isfinite(v) or v != int(v):
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}")
+    return int(v)
+
+
+def add_train_config_flags(p: argparse.ArgumentParser) -> None:
+    """One flag per TrainConfig field; unset flags are absent from the namespace."""
+    docs = field_docs(TrainConfig)
+    default = TrainConfig()
+    for f in fields(TrainConfig):
+        flag = "--" + f.name.replace("_", "-")
+        d = getattr(default, f.name)
+        shown = "0.97 for mixgreedy, 0 for mappo" if f.name == "eps" else (
+            "steps / eps_decays" if f.name == "eps_decay_every" else d)
+        help_ = f"{docs.get(f.name, '')} (default: {shown})".replace("%", "%%")
+        kw = dict(dest=f.name, default=argparse.SUPPRESS, help=help_)
+        if f.type == "bool":
+            p.add_argument(flag, action=argparse.BooleanOptionalAction, **kw)
+        elif f.type == "int":
+            p.add_argument(flag, type=_int_arg, metavar="N", **kw)
+        elif f.type in ("float", "float | None"):
+            p.add_argument(flag, type=float, metavar="X", **kw)
+        else:
+            p.add_argument(flag, choices=_CHOICES.get(f.name), **kw)
+
+
+def _add_env_config_args(p: argparse.ArgumentParser, what: str) -> None:
+    p.add_argument("--config", metavar="FILE.toml", help=f"start from this TOML file ({what})")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one RelayConfig field (repeatable), e.g. --set n_nfz=13")
+
+
+def register(sub, bench_sub) -> None:
+    names = {f.name for f in fields(TrainConfig)}
+
+    p = sub.add_parser("train", help="train MAPPO or Mix-Greedy MAPPO on the batched env",
+                       description="Train S independent replicas of MAPPO / Mix-Greedy MAPPO (CTDE: "
+                                   "decentralised Gaussian actors, centralised critics) in one process.",
+                       epilog=TRAIN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", required=True, metavar="DIR", help="run folder (must be empty or absent unless --resume)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out from its last checkpoint (only --steps, --checkpoint-every "
+                        "and --tensorboard may change)")
+    p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    _add_env_config_args(p, "env fields, and a [train] table")
+    add_train_config_flags(p)
+    p.set_defaults(func=lambda a: _cmd_train(a, names))
+
+    p = sub.add_parser("eval", help="evaluate a checkpoint or a built-in policy on fresh worlds",
+                       description="Run a trained policy (--checkpoint) or built-in ones (--policy) for the "
+                                   "first episode of each of --episodes fresh worlds (seeds unused in training) "
+                                   "and print mean ± 95% CI (normal over episodes; Student-t over replicas).")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--checkpoint", metavar="PATH", help="checkpoint.pt or a run folder")
+    g.add_argument("--policy", nargs="+", choices=["random", "hover", "heuristic"], help="built-in policies")
+    p.add_argument("--episodes", type=_int_arg, default=1000, help="episodes (= fresh worlds) per policy (default 1000)")
+    p.add_argument("--replica", default="0", help="which replica of the checkpoint: an index or 'all' (default 0)")
+    p.add_argument("--deterministic", action="store_true", help="act with the Gaussian means instead of sampling")
+    p.add_argument("--seed", type=_int_arg, default=None, help="eval worlds' seed (default 1000003)")
+    p.add_argument("--json", metavar="PATH", help="also write the results as JSON to PATH")
+    _add_env_config_args(p, "RelayConfig; default: the checkpoint's env, or RelayConfig()")
+    p.set_defaults(func=_cmd_eval)
+
+    b = bench_sub.add_parser("train", help="end-to-end training throughput (simulator vs learner)",
+                             description="World-steps/s of full training iterations (rollout + update), with "
+                                         "the time split between env.step, the rollout policy and the update.")
+    b.add_argument("--algo", default="mappo", choices=ALGOS)
+    b.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 4], help="replica counts to measure")
+    b.add_argument("--preset", default="default", choices=["default", "benchmarl"])
+    b.add_argument("--iterations", type=int, default=None, help="timed iterations (default 5; benchmarl 1)")
+    b.add_argument("--json", metavar="PATH", help="also write the results as JSON to PATH")
+    _add_env_config_args(b, "RelayConfig")
+    b.set_defaults(func=_cmd_bench_train)
+
+
+def _env_config(args, base=None):
+    from tirelay.config import RelayConfig
+
+    cfg = base if base is not None else RelayConfig()
+    train_table: dict = {}
+    if args.config:
+        cfg, train_table = read_run_config(args.config)
+    return cfg.with_overrides(args.overrides), train_table
+
+
+def _cmd_train(args, names: set[str]) -> int:
+    from tirelay.train.runner import train
+
+    explicit = {k: v for k, v in vars(args).items() if k in names}
+    if args.resume:
+        learner = train(args.out, resume=True, resume_changes=explicit,
+                        env_changes=bool(args.config or args.overrides), progress=args.progress)
+    else:
+        env_cfg, table = _env_config(args)
+        tc = TrainConfig.from_dict({**table, **explicit})
+        learner = train(args.out, env_cfg, tc, progress=args.progress)
+    print(f"trained {learner.tc.seeds} replica(s) for {learner.env_steps:,} world-steps each "
+          f"({learner.iteration} iterations); results in {args.out}/ (metrics.csv, checkpoint.pt, learning_curve.png)")
+    return 0
+
+
+def _cmd_eval(args) -> int:
+    from tirelay.policies import make_policy
+    from tirelay.train.evaluate import EVAL_SEED, across_replicas, evaluate, metrics_table
+
+    seed = EVAL_SEED if args.seed is None else args.seed
+    summaries: dict[str, dict] = {}
+    payload: dict = {"episodes": args.episodes, "seed": seed,
+                     "ci": "95%: normal 1.96*std/sqrt(n) over episodes; Student-t over replicas"}
+    if args.checkpoint:
+        from tirelay.train.checkpoint import TrainedPolicy, configs_of, load_checkpoint, replica_actor
+
+        ckpt = load_checkpoint(args.checkpoint)
+        train_env, tc = configs_of(ckpt)
+        if seed in tc.seed_list:
+            raise ValueError(f"--seed {seed} is one of the training seeds {tc.seed_list}: evaluate on fresh worlds")
+        cfg, _ = _env_config(args, base=train_env)
+        replicas = range(tc.seeds) if args.replica == "all" else [_replica_index(args.replica)]
+        for r in replicas:
+            actor = replica_actor(ckpt, r)
+            stats = evaluate(cfg, lambda s, a=actor: TrainedPolicy(a, train_env, args.deterministic, seed=s),
+                             args.episodes, seed, progress=True)
+            summaries[f"replica {r} (seed {tc.seed_list[r]})"] = stats.summary()
+        payload.update(checkpoint=str(args.checkpoint), algo=tc.algo, deterministic=args.deterministic,
+                       train_config=tc.to_dict())
+        if len(summaries) > 1:
+            payload["across_replicas"] = across_replicas(summaries)
+    else:
+        cfg, _ = _env_config(args)
+        for name in args.policy:
+            summaries[name] = evaluate(cfg, lambda s, n=name: make_policy(n, cfg, seed=s), args.episodes, seed,
+                                       progress=True).summary()
+    shown = dict(summaries)
+    if "across_replicas" in payload:
+        shown[f"mean of {len(summaries)} seeds (t-CI)"] = payload["across_replicas"]
+    print(f"{args.episodes} episodes each on fresh worlds (seed {seed}); mean ± 95% CI half-width")
+    print(metrics_table(shown))
+    payload.update(config=cfg.to_dict(), metrics=summaries)
+    if args.json:
+        from tirelay.io import atomic_write_json
+
+        atomic_write_json(Path(args.json), json.loads(json.dumps(payload, default=float)))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def _replica_index(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise ValueError(f"--replica must be an index or 'all', got {text!r}") from None
+
+
+def _cmd_bench_train(args) -> int:
+    from tirelay.train.bench import bench_train, format_bench
+
+    cfg, _ = _env_config(args)
+    iterations = args.iterations or (1 if args.preset == "benchmarl" else 5)
+    results = []
+    for s in args.seeds:
+        r = bench_train(cfg, args.algo, s, args.preset, iterations)
+        results.append(r)
+        print(f"seeds={s}: {r['world_steps_per_s']:,.0f} world-steps/s", flush=True)
+    print(format_bench(results))
+    if args.json:
+        from tirelay.io import atomic_write_json
+
+        atomic_write_json(Path(args.json), {"results": results, "config": cfg.to_dict()})
+        print(f"wrote {args.json}")
+    return 0

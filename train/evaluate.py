@@ -1,0 +1,82 @@
+"""`tirelay eval`: a trained checkpoint or a built-in policy on fresh worlds, with 95% CIs.
+
+Each evaluation world contributes exactly its first episode (a world whose UAVs all die
+early would otherwise add several short episodes and bias the mean). Confidence
+intervals over episodes are normal-approximation (1.96 s / sqrt(n); n is in the hundreds
+or more); over replicas (`--replica all`) they are Student-t with S - 1 degrees of freedom.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from tirelay.config import RelayConfig
+from tirelay.rollout import EPISODE_METRICS, EpisodeCollector, EpisodeStats
+
+EVAL_SEED = 1_000_003  # far from training seeds (seed .. seed + S - 1); training refuses nothing, eval checks
+MAX_EVAL_WORLDS = 4096  # worlds per batch; more episodes run in further batches (seed + 1, ...)
+
+# two-sided 95% Student-t quantiles t_{0.975, df}, df = 1..30 (beyond: 1.96)
+_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
+         2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
+         2.045, 2.042)
+
+
+def t975(df: int) -> float:
+    return _T975[df - 1] if 1 <= df <= len(_T975) else 1.96
+
+
+def mean_ci_t(values: list[float]) -> dict[str, float]:
+    """Mean and Student-t 95% CI half-width of a few values (e.g. one per seed)."""
+    n = len(values)
+    mean = sum(values) / n
+    std = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1)) if n > 1 else 0.0
+    return {"mean": mean, "std": std, "ci95": t975(n - 1) * std / math.sqrt(n) if n > 1 else math.nan, "n": n}
+
+
+def evaluate(config: RelayConfig, make_policy, episodes: int, seed: int = EVAL_SEED,
+             progress: bool = False) -> EpisodeStats:
+    """First episodes of `episodes` fresh worlds under `make_policy(batch_seed)`'s policy."""
+    from tirelay.env import RelayEnv
+
+    if episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    collector = EpisodeCollector()
+    left, batch = episodes, 0
+    while left > 0:
+        n = min(left, MAX_EVAL_WORLDS)
+        env = RelayEnv(config, n, seed=seed + batch)
+        policy = make_policy(seed + batch)
+        finished = torch.zeros(n, dtype=torch.bool)
+        steps = range(config.max_steps)
+        if progress:
+            from tqdm import tqdm
+
+            steps = tqdm(steps, desc=f"eval {episodes - left + n}/{episodes}", unit="step", leave=False)
+        for _ in steps:
+            info = env.step(policy(env)).info
+            first = info["done"] & ~finished
+            collector.add({**info, "done": first})
+            finished |= info["done"]
+            if bool(finished.all()):
+                break
+        left -= n
+        batch += 1
+    return collector.stats()
+
+
+def metrics_table(summaries: dict[str, dict]) -> str:
+    from tirelay.commands import format_table
+
+    names = list(summaries)
+    rows = [[m] + [f"{summaries[n][m]['mean']:.3f} ± {summaries[n][m]['ci95']:.3f}" for n in names]
+            for m in EPISODE_METRICS]
+    return format_table(["metric (per episode; terms per step)"] + names, rows)
+
+
+def across_replicas(per_replica: dict[str, dict]) -> dict[str, dict[str, float]]:
+    """Per metric: mean over replicas of their episode means, with a t-based 95% CI."""
+    first = next(iter(per_replica.values()))
+    return {m: mean_ci_t([s[m]["mean"] for s in per_replica.values()]) for m in first}
