@@ -9,10 +9,11 @@ from pathlib import Path
 from typing import Any
 
 
-def _umask() -> int:
+def publish_mode(path) -> None:
+    """Give a temp file (mkstemp makes it 0600) the mode a plain open() would have."""
     mask = os.umask(0)
     os.umask(mask)
-    return mask
+    os.chmod(path, 0o666 & ~mask)
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -24,7 +25,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it owner-only
+        publish_mode(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

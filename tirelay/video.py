@@ -21,19 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
+from tirelay.io import publish_mode
+
 CODECS = ("auto", "h264", "mp4v")
 INSTALL_HINT = "pip install av, or pip install -e '.[video]'"
 
 
 class VideoWriterError(RuntimeError):
     """No MP4 writer could be opened (the message says what to do)."""
-
-
-def _publish_mode(path: Path) -> None:
-    """Give a temp file (created 0600) the mode a plain open() would have (0666 less umask)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)
 
 
 def pyav_h264_available() -> bool:
@@ -187,7 +182,7 @@ class VideoWriter:
             self._backend.close()
             if self.frames == 0:
                 raise ValueError(f"no frames were written to {self.path}")
-            _publish_mode(self._tmp)
+            publish_mode(self._tmp)
             os.replace(self._tmp, self.path)
         finally:
             self._tmp.unlink(missing_ok=True)
@@ -227,4 +222,3 @@ def write_png(path: str | Path, bgr: np.ndarray) -> None:
     if not ok:
         raise ValueError(f"could not encode a {bgr.shape} image as PNG")
     atomic_write_bytes(path, buf.tobytes())
-    _publish_mode(path)
