@@ -147,20 +147,6 @@ def test_dead_uav_is_a_grey_cross():
     assert close_to(pixel_at(img, r, 0.4, 0.6), DEAD_BGR, tol=40)
 
 
-def test_last_frame_of_an_episode_keeps_its_explore_grid():
-    # The Recorder takes `explore` after autoreset: a done frame holds the next episode's empty grid.
-    first, last = blank_frame(t=199), blank_frame(t=200)
-    first["explore"][0, 3, 4] = 7
-    last["done"][0] = True
-    last["uav_pos"][0] = [(0.01, 0.01), (0.99, 0.01)]
-    r = Renderer([first, last], CFG, size=200)
-    C = CFG.explore_cells
-    want = first["explore"][0].copy()
-    want[0, 0] += 1
-    want[C - 1, 0] += 1
-    np.testing.assert_array_equal(r.d.explore[1, 0], want)
-
-
 def test_frame_tiles_four_worlds_in_a_two_by_two_grid():
     f = {k: np.repeat(v, 4, axis=0) for k, v in blank_frame().items()}
     r = Renderer([f], CFG, size=200)

@@ -91,7 +91,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 # Modules that add commands: each has register(sub, bench_sub) adding parsers with
 # set_defaults(func=...), where func(args) -> exit code.
-EXTENSIONS = ("tirelay.render_cli", "tirelay.train.cli")
+EXTENSIONS = ("tirelay.render_cli", "tirelay.train.cli", "tirelay.train.sweep_cli")
 
 
 def _register_extensions(sub, bench_sub) -> None:

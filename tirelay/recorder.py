@@ -74,7 +74,28 @@ class Recorder:
         frame["nfz_count"] = (state[:, o:o + K] > 0.5).sum(1).astype(np.int32); o += K
         frame["t"] = np.rint(state[:, o] * c.max_steps).astype(np.int32)
         frame["explore"] = self._pick(env.explore)
+        if is_step and self.frames:
+            self._final_explore(frame, self.frames[-1])
         self.frames.append(frame)
+
+    def _final_explore(self, frame: dict, prev: dict) -> None:
+        """A finished world's grid is already cleared by autoreset; rebuild its last one:
+        the previous frame's grid plus this step's visits (every UAV still flying after the
+        move, as in r_explore: alive before the step and not lost to a zone)."""
+        C = self.config.explore_cells
+        for v in np.nonzero(frame["done"])[0]:
+            fresh = prev["done"][v]  # a one-step episode: it started from a cleared grid
+            grid = np.zeros_like(prev["explore"][v]) if fresh else prev["explore"][v].copy()
+            pos = frame["uav_pos"][v].astype(np.float64)
+            active = np.ones_like(prev["alive"][v]) if fresh else prev["alive"][v].copy()
+            if self.config.nfz_mode == "destroy":
+                zones = frame["nfz"][v, : frame["nfz_count"][v]].astype(np.float64)
+                d = np.sqrt(((pos[:, None, :] - zones[None, :, :2]) ** 2).sum(-1))
+                active &= ~(d < zones[None, :, 2]).any(1)
+            cells = np.minimum(np.floor(pos * C).astype(int), C - 1)
+            for i in np.nonzero(active)[0]:
+                grid[cells[i, 0], cells[i, 1]] += 1
+            frame["explore"][v] = grid
 
     def arrays(self) -> dict[str, np.ndarray]:
         """All frames stacked: name -> (T, len(worlds), ...)."""

@@ -231,40 +231,12 @@ class _Derived:
             head[k] = np.where(new[k][:, None, None], head[0], head[k - 1])
             head[k] = np.where(moved[..., None], d / np.maximum(n, 1e-12)[..., None], head[k])
         self.heading = head
-        self.explore = _repair_final_explore(a, new, config)
+        self.explore = a["explore"]
 
     def _episode_cumsum(self, x: np.ndarray) -> np.ndarray:
         cs = np.cumsum(np.asarray(x, np.float64), 0)
         before = cs - x
         return cs - np.take_along_axis(before, self.start, 0)
-
-
-def _repair_final_explore(a: dict[str, np.ndarray], new: np.ndarray, config: RelayConfig) -> np.ndarray:
-    """The explore grid of each frame, with the Recorder's autoreset gap filled in.
-
-    The Recorder takes `explore` from the env after autoreset, so a world's last frame of
-    an episode shows the next episode's (empty) grid. Rebuild it: the previous frame's grid
-    plus one visit in the cell of every UAV active in that step (MODEL step 7, r_explore).
-    Frames whose grid already continues the previous one are kept as they are.
-    """
-    ex = a["explore"].copy()
-    T, V, C, _ = ex.shape
-    done = a["done"].astype(bool)
-    for k, v in zip(*np.nonzero(done)):
-        if k == 0 or new[k, v] or not (ex[k, v] < ex[k - 1, v]).any():
-            continue
-        grid = ex[k - 1, v].copy()
-        pos, alive0 = a["uav_pos"][k, v].astype(np.float64), a["alive"][k - 1, v]
-        active = alive0.copy()
-        if config.nfz_mode == "destroy":
-            zones = a["nfz"][k, v, : int(a["nfz_count"][k, v])].astype(np.float64)
-            d = np.sqrt(((pos[:, None, :] - zones[None, :, :2]) ** 2).sum(-1))
-            active &= ~(d < zones[None, :, 2]).any(1)
-        cells = np.minimum(np.floor(pos * C).astype(int), C - 1)
-        for i in np.nonzero(active)[0]:
-            grid[cells[i, 0], cells[i, 1]] += 1
-        ex[k, v] = grid
-    return ex
 
 
 class Renderer:
