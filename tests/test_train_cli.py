@@ -82,3 +82,15 @@ def test_bad_flag_values_are_reported_with_the_value(tmp_path, capsys):
     assert "eps must be in [0, 1], got 1.5" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["train", "--steps", "2.5", "--out", str(tmp_path / "y")])
+
+
+def test_bench_train_reports_the_time_split(tmp_path, capsys):
+    out = tmp_path / "bench.json"
+    assert main(["bench", "train", "--seeds", "1", "2", "--iterations", "1", "--seconds", "0", "--worlds", "8",
+                 "--json", str(out), *SMALL]) == 0
+    results = json.loads(out.read_text())["results"]
+    assert [r["seeds"] for r in results] == [1, 2]
+    for r in results:
+        assert r["world_steps_per_s"] > 0
+        assert abs(sum(r["share"].values()) - 1.0) < 0.05  # env + policy + update is the whole iteration
+    assert "rollout policy" in capsys.readouterr().out

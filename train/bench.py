@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import time
 
+import torch
+
 from tirelay.config import RelayConfig
-from tirelay.train.config import TrainConfig
+from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
 
 PRESETS = {
-    # the defaults of TrainConfig: 2x64 tanh MLPs, 5 epochs, T=32 x 1024 worlds per replica
+    # the defaults of TrainConfig: 2x64 tanh MLPs, 5 epochs, T=32 x 256 worlds per replica
     "default": {},
     # BenchMARL's MAPPO on VMAS-like settings: 2x256 tanh actor and critic (shared parameters),
     # 600 worlds x 100 steps = 60k frames per iteration, 45 epochs of 15 minibatches of 4000
@@ -18,38 +20,60 @@ PRESETS = {
 }
 
 
-def bench_train(env_cfg: RelayConfig, algo: str, seeds: int, preset: str, iterations: int,
-                warmup: int = 1, extra: dict | None = None) -> dict:
-    """World-steps/s of `iterations` full iterations (after `warmup`), with the time split."""
-    from tirelay.train.learner import Learner
+def bench_train(env_cfg: RelayConfig, algo: str, seeds: int, preset: str, iterations: int = 1,
+                seconds: float = 10.0, warmup: int = 1, extra: dict | None = None) -> dict:
+    """World-steps/s of full iterations (after `warmup`): at least `iterations` and at least
+    `seconds` of them, with the time split between env.step, rollout policy and update."""
+    from tirelay.train.algos import make_learner
 
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
-    fields = {"algo": algo, "seeds": seeds, **PRESETS[preset], **(extra or {})}
+    # off-policy: no random-action warm-up, so every timed step includes its gradient updates
+    no_warmup = {"warmup_steps": 0} if algo in OFFPOLICY_ALGOS else {}
+    fields = {"algo": algo, "seeds": seeds, **no_warmup, **PRESETS[preset], **(extra or {})}
     tc = TrainConfig.from_dict(fields)
-    learner = Learner(env_cfg, tc)
+    if tc.threads > 0:  # process-wide; 1 is far faster on a machine shared with other jobs
+        torch.set_num_threads(tc.threads)
+    learner = make_learner(env_cfg, tc)
     for _ in range(warmup):
         learner.iterate()
     before = dict(learner.timings)
+    cpu0 = time.process_time()  # CPU time of this process: less sensitive to other jobs than wall time
     t0 = time.perf_counter()
-    for _ in range(iterations):
+    per_iteration: list[float] = []
+    while len(per_iteration) < iterations or time.perf_counter() - t0 < seconds:
+        t1 = time.perf_counter()
         learner.iterate()
+        per_iteration.append(time.perf_counter() - t1)
     wall = time.perf_counter() - t0
+    cpu = time.process_time() - cpu0
+    median = sorted(per_iteration)[len(per_iteration) // 2]
     split = {k: learner.timings[k] - before[k] for k in before}
+    iterations = len(per_iteration)
     steps = iterations * tc.iteration_steps * seeds
     return {"algo": algo, "preset": preset, "seeds": seeds, "worlds_per_replica": tc.worlds,
             "rollout_steps": tc.rollout_steps, "epochs": tc.epochs, "minibatches": tc.minibatches,
             "hidden": tc.hidden, "share_policy": tc.share_policy, "iterations": iterations,
-            "world_steps": steps, "wall_s": wall, "world_steps_per_s": steps / wall,
+            "batch_size": tc.batch_size, "updates_per_step": tc.updates_per_step,
+            "torch_threads": torch.get_num_threads(),
+            "world_steps": steps, "wall_s": wall, "cpu_s": cpu, "world_steps_per_s": steps / wall,
+            "world_steps_per_cpu_s": steps / cpu,
             "per_replica_world_steps_per_s": steps / wall / seeds,
+            "median_iteration_world_steps_per_s": tc.iteration_steps * seeds / median,
             "seconds": split, "share": {k: v / wall for k, v in split.items()}}
 
 
 def format_bench(results: list[dict]) -> str:
     from tirelay.commands import format_table
 
-    rows = [[r["preset"], r["algo"], r["seeds"], r["seeds"] * r["worlds_per_replica"], f"{r['world_steps_per_s']:,.0f}",
-             f"{r['per_replica_world_steps_per_s']:,.0f}", f"{100 * r['share']['env']:.1f}%",
-             f"{100 * r['share']['policy']:.1f}%", f"{100 * r['share']['update']:.1f}%"] for r in results]
-    return format_table(["preset", "algo", "seeds", "worlds", "world-steps/s", "per replica", "env.step",
-                         "rollout policy", "update"], rows)
+    rows = []
+    for r in results:
+        share = r["share"]
+        rows.append([r["preset"], r["algo"], r["seeds"], r["seeds"] * r["worlds_per_replica"],
+                     f"{r['world_steps_per_s']:,.0f}", f"{r['median_iteration_world_steps_per_s']:,.0f}",
+                     f"{r['per_replica_world_steps_per_s']:,.0f}", f"{r['world_steps_per_cpu_s']:,.0f}",
+                     f"{100 * share['env']:.1f}%",
+                     f"{100 * share['policy']:.1f}%", f"{100 * share['update']:.1f}%"])
+    header = ["preset", "algo", "seeds", "worlds", "world-steps/s", "(median iteration)", "per replica",
+              "per CPU-second", "env.step", "rollout policy", "update"]
+    return format_table(header, rows)

@@ -15,7 +15,7 @@ import torch
 
 from tirelay.config import RelayConfig
 from tirelay.io import atomic_write_bytes
-from tirelay.train.config import TrainConfig
+from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
 from tirelay.train.nets import Actor
 
 FORMAT = "tirelay-train-checkpoint"
@@ -116,7 +116,9 @@ class TrainedPolicy:
         x = x.reshape(N, W, D) if not self.actor.shared else x.reshape(1, N * W, D)
         mean = self.actor.mean(x).view(N, W, 3)
         a = mean
-        if not self.deterministic:
+        if not self.deterministic and hasattr(self.actor, "sample"):  # off-policy actors: their own noise
+            a = self.actor.sample(x, self.gen).view(N, W, 3)
+        elif not self.deterministic:
             a = mean + self.actor.log_std.view(-1, 1, 3).exp() * torch.randn(mean.shape, generator=self.gen)
         low = torch.tensor(env.config.action_low)
         span = torch.tensor(env.config.action_high) - low
@@ -129,6 +131,13 @@ def replica_actor(payload: dict, replica: int) -> Actor:
     env_cfg, tc = configs_of(payload)
     if not 0 <= replica < tc.seeds:
         raise CheckpointError(f"replica {replica} is out of range: the checkpoint holds {tc.seeds} (0..{tc.seeds - 1})")
+    if tc.algo in OFFPOLICY_ALGOS:  # MADDPG / MASAC tanh actors (their mean() is the deterministic action)
+        from tirelay.train.algos import offpolicy_replica_actor
+
+        try:
+            return offpolicy_replica_actor(payload, env_cfg, tc, replica)
+        except RuntimeError as e:
+            raise CheckpointError(f"checkpoint actor does not match its config: {str(e).splitlines()[0]}") from None
     full = Actor(tc.seeds, env_cfg.n_uavs, env_cfg.obs_dim, tc.hidden, tc.layers, tc.activation,
                  tc.log_std_init, tc.share_policy)
     try:

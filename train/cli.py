@@ -14,6 +14,7 @@ TRAIN_EPILOG = """\
 examples:
   tirelay train --algo mixgreedy --steps 2e6 --worlds 1024 --seeds 4 --out runs/mg
   tirelay train --algo mappo --steps 2e6 --seeds 4 --out runs/mappo --set n_nfz=[1,9]
+  tirelay train --algo masac --steps 3e6 --seeds 3 --out runs/masac   # off-policy baseline (docs/baselines.md)
   tirelay train --out runs/mg --resume            # continue a killed run from its last checkpoint
   tirelay eval --checkpoint runs/mg --replica all --episodes 1000 --set n_nfz=13
 
@@ -66,14 +67,15 @@ def _add_env_config_args(p: argparse.ArgumentParser, what: str) -> None:
 def register(sub, bench_sub) -> None:
     names = {f.name for f in fields(TrainConfig)}
 
-    p = sub.add_parser("train", help="train MAPPO or Mix-Greedy MAPPO on the batched env",
-                       description="Train S independent replicas of MAPPO / Mix-Greedy MAPPO (CTDE: "
-                                   "decentralised Gaussian actors, centralised critics) in one process.",
+    p = sub.add_parser("train", help="train MAPPO, Mix-Greedy MAPPO, MASAC or MADDPG on the batched env",
+                       description="Train S independent replicas of MAPPO / Mix-Greedy MAPPO, or of the off-policy "
+                                   "baselines MASAC / MADDPG (CTDE: decentralised actors, centralised critics) "
+                                   "in one process.",
                        epilog=TRAIN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", required=True, metavar="DIR", help="run folder (must be empty or absent unless --resume)")
     p.add_argument("--resume", action="store_true",
-                   help="continue the run in --out from its last checkpoint (only --steps, --checkpoint-every "
-                        "and --tensorboard may change)")
+                   help="continue the run in --out from its last checkpoint (only --steps, --checkpoint-every, "
+                        "--tensorboard and --threads may change)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     _add_env_config_args(p, "env fields, and a [train] table")
     add_train_config_flags(p)
@@ -86,7 +88,8 @@ def register(sub, bench_sub) -> None:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--checkpoint", metavar="PATH", help="checkpoint.pt or a run folder")
     g.add_argument("--policy", nargs="+", choices=["random", "hover", "heuristic"], help="built-in policies")
-    p.add_argument("--episodes", type=_int_arg, default=1000, help="episodes (= fresh worlds) per policy (default 1000)")
+    p.add_argument("--episodes", type=_int_arg, default=1000,
+                   help="episodes (= fresh worlds) per policy (default 1000)")
     p.add_argument("--replica", default="0", help="which replica of the checkpoint: an index or 'all' (default 0)")
     p.add_argument("--deterministic", action="store_true", help="act with the Gaussian means instead of sampling")
     p.add_argument("--seed", type=_int_arg, default=None, help="eval worlds' seed (default 1000003)")
@@ -100,7 +103,10 @@ def register(sub, bench_sub) -> None:
     b.add_argument("--algo", default="mappo", choices=ALGOS)
     b.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 4], help="replica counts to measure")
     b.add_argument("--preset", default="default", choices=["default", "benchmarl"])
-    b.add_argument("--iterations", type=int, default=None, help="timed iterations (default 5; benchmarl 1)")
+    b.add_argument("--iterations", type=int, default=2, help="at least this many timed iterations (default 2)")
+    b.add_argument("--seconds", type=float, default=10.0, help="and at least this long (default 10 s)")
+    b.add_argument("--worlds", type=int, default=None, help="worlds per replica (default: the preset's)")
+    b.add_argument("--threads", type=int, default=0, help="torch intra-op threads (default 0 = torch's default)")
     b.add_argument("--json", metavar="PATH", help="also write the results as JSON to PATH")
     _add_env_config_args(b, "RelayConfig")
     b.set_defaults(func=_cmd_bench_train)
@@ -188,10 +194,10 @@ def _cmd_bench_train(args) -> int:
     from tirelay.train.bench import bench_train, format_bench
 
     cfg, _ = _env_config(args)
-    iterations = args.iterations or (1 if args.preset == "benchmarl" else 5)
     results = []
     for s in args.seeds:
-        r = bench_train(cfg, args.algo, s, args.preset, iterations)
+        extra = {"threads": args.threads, **({} if args.worlds is None else {"worlds": args.worlds})}
+        r = bench_train(cfg, args.algo, s, args.preset, args.iterations, args.seconds, extra=extra)
         results.append(r)
         print(f"seeds={s}: {r['world_steps_per_s']:,.0f} world-steps/s", flush=True)
     print(format_bench(results))

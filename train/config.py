@@ -25,7 +25,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-ALGOS = ("mixgreedy", "mappo")
+OFFPOLICY_ALGOS = ("masac", "maddpg")  # replay-buffer baselines (train/offpolicy.py, docs/baselines.md)
+ALGOS = ("mixgreedy", "mappo", *OFFPOLICY_ALGOS)
 EPS_CORRECTIONS = ("none", "mixture", "drop")
 ACTIVATIONS = ("tanh", "relu")
 PAPER_EPS = 0.97  # the paper's best initial ε (§5, Fig. 10)
@@ -37,10 +38,11 @@ class TrainConfig:
 
     # --- run ---
     algo: str = "mixgreedy"
-    """'mixgreedy' (Mix-Greedy MAPPO, the paper's Algorithm 1) or 'mappo' (the same with ε = 0)."""
+    """'mixgreedy' (Mix-Greedy MAPPO, the paper's Algorithm 1), 'mappo' (the same with ε = 0), or the
+    off-policy baselines 'masac' and 'maddpg' (docs/baselines.md)."""
     steps: int = 2_000_000
     """Training budget in world-steps per replica (one world advanced one step = 1)."""
-    worlds: int = 1024
+    worlds: int = 256
     """Worlds stepped together per replica."""
     seeds: int = 1
     """S, independent replicas trained side by side in one process (own parameters, optimiser, RNG, worlds)."""
@@ -97,7 +99,8 @@ class TrainConfig:
 
     # --- Mix-Greedy exploration (Algorithm 1 lines 7-11, 16-17) ---
     eps: float | None = None
-    """Initial ε: probability that a UAV's action is replaced by a uniform draw from the box (default 0.97 for mixgreedy, 0 for mappo)."""
+    """Initial ε: probability that a UAV's action is replaced by a uniform draw from the box
+    (default 0.97 for mixgreedy, 0 for mappo)."""
     eps_decay: float = 0.5
     """ε <- max(eps_min, ε x eps_decay) every eps_decay_every world-steps."""
     eps_min: float = 0.05
@@ -106,14 +109,44 @@ class TrainConfig:
     """When eps_decay_every = 0: the number of decays spread evenly over the budget."""
     eps_decay_every: int = 0
     """World-steps per replica between decays; 0 = steps / eps_decays (resolved and saved)."""
-    eps_correction: str = "drop"
-    """How the policy loss treats replaced actions: 'none' (as if from π, the paper), 'mixture' (behaviour density ε·U + (1-ε)·π in the ratio), 'drop' (critic only)."""
+    eps_correction: str = "mixture"
+    """How the policy loss treats replaced actions: 'none' (as if from π, the paper), 'mixture'
+    (behaviour density ε·U + (1-ε)·π in the ratio), 'drop' (critic only)."""
+
+    # --- off-policy baselines: masac, maddpg (docs/baselines.md) ---
+    buffer_size: int = 200_000
+    """Replay capacity in world-steps per replica; the oldest are overwritten (masac, maddpg)."""
+    batch_size: int = 1024
+    """Transitions per replica in each gradient update (masac, maddpg)."""
+    updates_per_step: float = 1.0
+    """Gradient updates of every network per env step of all worlds (= worlds world-steps per replica);
+    fractions carry over (masac, maddpg)."""
+    warmup_steps: int = 10_000
+    """World-steps per replica of uniform random actions before learning starts (masac, maddpg)."""
+    tau: float = 0.005
+    """Polyak rate of the target networks, θ' <- τ θ + (1 - τ) θ' after every update (masac, maddpg);
+    the actors learn at lr, the critics at critic_lr."""
+    alpha_lr: float = 3e-4
+    """Adam learning rate of the entropy temperatures (masac)."""
+    alpha_init: float = 0.1
+    """Initial entropy temperature α of every UAV (masac)."""
+    target_entropy: float = -3.0
+    """Entropy each UAV's policy is steered to, in nats on the normalised action box (masac; -act_dim)."""
+    noise_std: float = 0.3
+    """Initial std of the Gaussian exploration noise on the normalised actions (maddpg)."""
+    noise_std_end: float = 0.05
+    """Final std of the exploration noise (maddpg)."""
+    noise_decay: float = 0.5
+    """Fraction of the budget over which the noise std falls linearly to noise_std_end (maddpg)."""
 
     # --- bookkeeping ---
     checkpoint_every: int = 20
     """Iterations between checkpoints (one is also written at the end)."""
     tensorboard: bool = False
     """Also write TensorBoard events (needs the tensorboard package)."""
+    threads: int = 0
+    """torch intra-op threads; 0 = torch's default (one per core). On a machine shared with other
+    jobs use 1: two threads that wait on each other at every op ran ~30x slower there."""
 
     def __post_init__(self) -> None:
         eps = self.eps if self.eps is not None else (PAPER_EPS if self.algo == "mixgreedy" else 0.0)
@@ -165,6 +198,23 @@ class TrainConfig:
         need(self.algo in ALGOS, f"algo must be one of {ALGOS}, got {self.algo!r}")
         need(self.algo != "mappo" or self.eps == 0.0,
              f"algo 'mappo' is Mix-Greedy MAPPO with eps = 0, got eps={self.eps}; use --algo mixgreedy to explore")
+        if self.algo in OFFPOLICY_ALGOS:
+            need(self.eps == 0.0, f"eps (Mix-Greedy exploration) applies to mixgreedy only, got eps={self.eps} "
+                 f"with algo {self.algo!r}; {self.algo} explores by its own policy noise")
+            need(not self.share_policy, f"share_policy is not available for {self.algo}: one actor per UAV")
+            need(not self.critic_per_agent, f"critic_per_agent is not available for {self.algo}: the team reward "
+                 "makes per-UAV critics copies of one Q(s, a) (docs/baselines.md)")
+            need(self.buffer_size >= self.worlds, f"buffer_size={self.buffer_size} must hold at least one env step "
+                 f"of the {self.worlds} worlds")
+        for name in ("buffer_size", "batch_size"):
+            need(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
+        need(self.warmup_steps >= 0, f"warmup_steps must be >= 0, got {self.warmup_steps}")
+        for name in ("updates_per_step", "alpha_lr", "alpha_init"):
+            need(getattr(self, name) > 0, f"{name} must be > 0, got {getattr(self, name)}")
+        need(0.0 < self.tau <= 1.0, f"tau must be in (0, 1], got {self.tau}")
+        for name in ("noise_std", "noise_std_end"):
+            need(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
+        need(0.0 <= self.noise_decay <= 1.0, f"noise_decay must be in [0, 1], got {self.noise_decay}")
         need(self.eps_correction in EPS_CORRECTIONS,
              f"eps_correction must be one of {EPS_CORRECTIONS}, got {self.eps_correction!r}")
         need(self.activation in ACTIVATIONS, f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
@@ -172,8 +222,10 @@ class TrainConfig:
                      "checkpoint_every", "eps_decays", "eps_decay_every"):
             need(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
         need(self.seed >= 0, f"seed must be >= 0, got {self.seed}")
+        need(self.threads >= 0, f"threads must be >= 0 (0 = torch's default), got {self.threads}")
         need(self.rollout_steps * self.worlds >= self.minibatches,
-             f"minibatches={self.minibatches} exceeds the {self.rollout_steps * self.worlds} world-steps of an iteration")
+             f"minibatches={self.minibatches} exceeds the {self.rollout_steps * self.worlds} world-steps "
+             "of an iteration")
         for name in ("lr", "critic_lr", "adam_eps", "max_grad_norm"):
             need(getattr(self, name) > 0, f"{name} must be > 0, got {getattr(self, name)}")
         for name in ("clip", "value_clip", "ent_coef"):

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import NamedTuple
 
 import torch
 
@@ -33,6 +34,28 @@ EPISODE_COLUMNS = ("episodes", "return_mean", "return_std", *TERM_NAMES, "covera
                    "energy_mah", "nfz_violations", "live_uavs")
 LEARN_COLUMNS = ("eps", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "explained_var",
                  "actor_grad_norm", "critic_grad_norm")
+
+
+class Batch(NamedTuple):
+    """One iteration's training data, flat per population member (row p = member p)."""
+
+    obs: torch.Tensor  # (P_a, B_a, obs_dim)
+    act: torch.Tensor  # (P_a, B_a, 3) normalised actions as taken
+    logp: torch.Tensor  # (P_a, B_a) log π_old(a)
+    adv: torch.Tensor  # (P_a, B_a) normalised advantages
+    mask: torch.Tensor  # (P_a, B_a) 1 where the sample enters the policy loss
+    weight: torch.Tensor | None  # (P_a, B_a) π_old/b for eps_correction 'mixture'
+    state: torch.Tensor  # (S, B_c, state_dim)
+    ret: torch.Tensor  # (S*C, B_c) normalised returns
+    v_old: torch.Tensor  # (S*C, B_c) normalised rollout-time values
+    explained: torch.Tensor  # (S,) explained variance of the rollout-time values
+
+
+def take(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """Rows idx (P, m) of each member of x (P, B, ...) -> (P, m, ...), one index_select."""
+    P, B = x.shape[:2]
+    flat = (idx + torch.arange(P)[:, None] * B).reshape(-1)
+    return x.reshape(P * B, *x.shape[2:]).index_select(0, flat).view(P, idx.shape[1], *x.shape[2:])
 
 
 class Learner:
@@ -159,103 +182,104 @@ class Learner:
     def _lr_frac(self) -> float:
         return max(0.0, 1.0 - self.iteration / self.tc.iterations) if self.tc.anneal_lr else 1.0
 
+    def _training_batch(self) -> "Batch":
+        """Values, GAE, ValueNorm and advantage normalisation: the data the PPO epochs read."""
+        tc, S, N, T, Wr, C = self.tc, self.S, self.N, self.T, self.Wr, self.C
+        values = self._values(self.state)  # (S, C, T+1, Wr)
+        final_values = torch.zeros(S, C, T, Wr)
+        ts = self.truncated.any(2).any(0).nonzero()[:, 0]  # steps where some world was truncated
+        if len(ts):
+            final_values[:, :, ts] = self._values(self.final_state[:, ts])
+        trunc, done = self.truncated[:, None], self.done[:, None]
+        nxt = next_values_for(values[:, :, :T], values[:, :, T], final_values, trunc, done & ~trunc)
+        adv, ret = gae(self.reward[:, None], values[:, :, :T], nxt, done, tc.gamma, tc.gae_lambda)
+        v_old = values[:, :, :T]
+        explained = 1 - (ret - v_old).flatten(1).var(1) / ret.flatten(1).var(1).clamp_min(1e-8)
+        self.value_norm.update(ret.reshape(S * C, -1))
+
+        # actor samples per member p: independent (S*N, T*Wr), shared (S, N*T*Wr), agent-major
+        Pa = self.actor.pop
+        adv_a = adv.expand(S, N, T, Wr).reshape(Pa, -1)
+        mask = self.alive & ~self.replaced if tc.eps_correction == "drop" else self.alive
+        mask = mask.reshape(Pa, -1).float()
+        if tc.norm_adv:
+            cnt = mask.sum(1, keepdim=True).clamp_min(1.0)
+            mu = (adv_a * mask).sum(1, keepdim=True) / cnt
+            var = (((adv_a - mu) ** 2) * mask).sum(1, keepdim=True) / cnt
+            adv_a = (adv_a - mu) / (var.sqrt() + 1e-8)
+        weight = (self.logp - self.logb).exp().reshape(Pa, -1) if tc.eps_correction == "mixture" else None
+        return Batch(obs=self.obs.view(Pa, -1, self.obs.shape[-1]), act=self.act.view(Pa, -1, 3),
+                     logp=self.logp.view(Pa, -1), adv=adv_a, mask=mask, weight=weight,
+                     state=self.state[:, :T].reshape(S, T * Wr, -1),
+                     ret=self.value_norm.normalize(ret.reshape(S * C, -1)),
+                     v_old=self.value_norm.normalize(v_old.reshape(S * C, -1)), explained=explained)
+
+    def _loss(self, b: "Batch", mb_a: torch.Tensor, mb_c: torch.Tensor) -> tuple[torch.Tensor, dict]:
+        """Sum over members of per-member mean losses on one minibatch (actor rows mb_a (P_a, m),
+        critic rows mb_c (S, m')), and the per-member diagnostics."""
+        tc = self.tc
+        m = take(b.mask, mb_a)
+        agent = (mb_a // (self.T * self.Wr)) if self.actor.shared else None
+        logp = self.actor.log_prob(take(b.act, mb_a), self.actor.mean(take(b.obs, mb_a), agent))
+        # the clamp only guards exp() from overflow: a uniform action in π's far tail
+        # (eps_correction 'none') can have log π_old < -100; inside ±20 nothing changes
+        log_ratio = (logp - take(b.logp, mb_a)).clamp(-20.0, 20.0)
+        ratio = log_ratio.exp()
+        A = take(b.adv, mb_a)
+        surr = -torch.min(ratio * A, ratio.clamp(1 - tc.clip, 1 + tc.clip) * A)
+        if b.weight is not None:
+            surr = surr * take(b.weight, mb_a)
+        cnt = m.sum(1).clamp_min(1.0)
+        policy_loss = (surr * m).sum(1) / cnt  # death masking: only UAVs alive at the step
+        loss = (policy_loss - tc.ent_coef * self.actor.entropy()).sum()
+
+        C = self.C
+        x = take(b.state, mb_c)
+        mb_v = mb_c.repeat_interleave(C, 0)  # the C critics of a replica see the same rows
+        if C > 1:
+            x = x[:, None].expand(-1, C, -1, -1).reshape(-1, x.shape[1], x.shape[2])
+        v, R = self.critic(x), take(b.ret, mb_v)
+        value_loss = (v - R) ** 2
+        if tc.value_clip > 0:
+            vo = take(b.v_old, mb_v)
+            value_loss = torch.max(value_loss, (vo + (v - vo).clamp(-tc.value_clip, tc.value_clip) - R) ** 2)
+        value_loss = 0.5 * value_loss.mean(1)
+        with torch.no_grad():
+            diag = {"policy_loss": policy_loss, "value_loss": value_loss,
+                    "approx_kl": (((ratio - 1) - log_ratio) * m).sum(1) / cnt,
+                    "clip_frac": (((ratio - 1).abs() > tc.clip).float() * m).sum(1) / cnt}
+        return loss + value_loss.sum(), diag
+
     def update(self) -> dict[str, torch.Tensor]:
         """GAE and PPO epochs on the collected rollout; (S,) diagnostics."""
         t0 = time.perf_counter()
-        tc, S, N, T, Wr, C = self.tc, self.S, self.N, self.T, self.Wr, self.C
+        tc = self.tc
         with torch.no_grad():
-            values = self._values(self.state)  # (S, C, T+1, Wr)
-            final_values = torch.zeros(S, C, T, Wr)
-            ts = self.truncated.any(2).any(0).nonzero()[:, 0]
-            if len(ts):
-                final_values[:, :, ts] = self._values(self.final_state[:, ts])
-            trunc, done = self.truncated[:, None], self.done[:, None]
-            nxt = next_values_for(values[:, :, :T], values[:, :, T], final_values, trunc, done & ~trunc)
-            adv, ret = gae(self.reward[:, None], values[:, :, :T], nxt, done, tc.gamma, tc.gae_lambda)
-            v_old = values[:, :, :T]
-            explained = 1 - (ret - v_old).flatten(1).var(1) / ret.flatten(1).var(1).clamp_min(1e-8)
-            self.value_norm.update(ret.reshape(S * C, -1))
-            ret_n = self.value_norm.normalize(ret.reshape(S * C, -1))
-            v_old_n = self.value_norm.normalize(v_old.reshape(S * C, -1))
-
-            # actor samples: member p of (P_a, B_a); independent (S*N, T*Wr), shared (S, N*T*Wr)
-            Pa = self.actor.pop
-            adv_a = adv.expand(S, N, T, Wr).reshape(Pa, -1)
-            mask = self.alive if tc.eps_correction != "drop" else self.alive & ~self.replaced
-            mask = mask.reshape(Pa, -1).float()
-            if tc.norm_adv:
-                cnt = mask.sum(1, keepdim=True).clamp_min(1.0)
-                mu = (adv_a * mask).sum(1, keepdim=True) / cnt
-                var = (((adv_a - mu) ** 2) * mask).sum(1, keepdim=True) / cnt
-                adv_a = (adv_a - mu) / (var.sqrt() + 1e-8)
-            weight = (self.logp - self.logb).exp().reshape(Pa, -1) if tc.eps_correction == "mixture" else None
-            obs = self.obs.view(Pa, -1, self.obs.shape[-1])
-            act = self.act.view(Pa, -1, 3)
-            logp_old = self.logp.view(Pa, -1)
-            states = self.state[:, :T].reshape(S, T * Wr, -1)
-
+            b = self._training_batch()
         frac = self._lr_frac()
         self.opt.param_groups[0]["lr"] = tc.lr * frac
         self.opt.param_groups[1]["lr"] = tc.critic_lr * frac
-        Ba, Bc = obs.shape[1], T * Wr
-        stats = {k: torch.zeros(Pa) for k in ("policy_loss", "approx_kl", "clip_frac", "actor_grad_norm")}
-        stats.update({k: torch.zeros(S * C) for k in ("value_loss", "critic_grad_norm")})
-        a_off = (torch.arange(Pa) * Ba)[:, None]
-        c_off = (torch.arange(S) * Bc)[:, None]
         actor_params, critic_params = list(self.actor.parameters()), list(self.critic.parameters())
+        sums: dict[str, torch.Tensor] = {}
         n_mb = 0
         for _ in range(tc.epochs):
-            perm_c, perm_a = self._permutations(Ba, Bc)
+            perm_c, perm_a = self._permutations(b.obs.shape[1], b.state.shape[1])
             for mb_c, mb_a in zip(torch.tensor_split(perm_c, tc.minibatches, dim=1),
                                   torch.tensor_split(perm_a, tc.minibatches, dim=1)):
-                ia = (mb_a + a_off).reshape(-1)
-                m = mask.view(-1)[ia].view(Pa, -1)
-                a_b = act.reshape(-1, 3)[ia].view(Pa, -1, 3)
-                agent = (mb_a // (T * Wr)) if self.actor.shared else None
-                mean = self.actor.mean(obs.reshape(-1, obs.shape[-1])[ia].view(Pa, -1, obs.shape[-1]), agent)
-                logp = self.actor.log_prob(a_b, mean)
-                log_ratio = logp - logp_old.reshape(-1)[ia].view(Pa, -1)
-                ratio = log_ratio.exp()
-                A = adv_a.reshape(-1)[ia].view(Pa, -1)
-                surr = -torch.min(ratio * A, ratio.clamp(1 - tc.clip, 1 + tc.clip) * A)
-                if weight is not None:
-                    surr = surr * weight.reshape(-1)[ia].view(Pa, -1)
-                cnt = m.sum(1).clamp_min(1.0)
-                pl = (surr * m).sum(1) / cnt
-                loss = (pl - tc.ent_coef * self.actor.entropy()).sum()
-
-                ic = (mb_c + c_off).reshape(-1)
-                x = states.reshape(-1, states.shape[-1])[ic].view(S, -1, states.shape[-1])
-                if C > 1:
-                    x = x[:, None].expand(S, C, *x.shape[1:]).reshape(S * C, x.shape[1], x.shape[2])
-                icm = (mb_c.repeat_interleave(C, 0) + (torch.arange(S * C) * Bc)[:, None]).reshape(-1)
-                R = ret_n.reshape(-1)[icm].view(S * C, -1)
-                v = self.critic(x)
-                vl = (v - R) ** 2
-                if tc.value_clip > 0:
-                    vo = v_old_n.reshape(-1)[icm].view(S * C, -1)
-                    vl = torch.max(vl, (vo + (v - vo).clamp(-tc.value_clip, tc.value_clip) - R) ** 2)
-                vl = 0.5 * vl.mean(1)
-                loss = loss + vl.sum()
-
+                loss, diag = self._loss(b, mb_a, mb_c)
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
-                gn_a = clip_grad_norm_per_member(actor_params, tc.max_grad_norm)
-                gn_c = clip_grad_norm_per_member(critic_params, tc.max_grad_norm)
+                diag["actor_grad_norm"] = clip_grad_norm_per_member(actor_params, tc.max_grad_norm)
+                diag["critic_grad_norm"] = clip_grad_norm_per_member(critic_params, tc.max_grad_norm)
                 self.opt.step()
-                with torch.no_grad():
-                    stats["policy_loss"] += pl
-                    stats["value_loss"] += vl
-                    stats["approx_kl"] += (((ratio - 1) - log_ratio) * m).sum(1) / cnt
-                    stats["clip_frac"] += (((ratio - 1).abs() > tc.clip).float() * m).sum(1) / cnt
-                    stats["actor_grad_norm"] += gn_a
-                    stats["critic_grad_norm"] += gn_c
+                for k, v in diag.items():
+                    sums[k] = sums[k] + v if k in sums else v.clone()
                 n_mb += 1
         self.iteration += 1
-        out = {k: self._per_replica(v / n_mb) for k, v in stats.items()}
+        out = {k: self._per_replica(v / n_mb) for k, v in sums.items()}
         out["entropy"] = self._per_replica(self.actor.entropy().detach())
-        out["explained_var"] = explained
-        out["eps"] = self.eps_t[-1].expand(S).clone()
+        out["explained_var"] = b.explained
+        out["eps"] = self.eps_t[-1].expand(self.S).clone()
         self.timings["update"] += time.perf_counter() - t0
         return out
 

@@ -10,8 +10,10 @@ from pathlib import Path
 
 from tirelay.io import atomic_write_text
 from tirelay.train.learner import EPISODE_COLUMNS, LEARN_COLUMNS
+from tirelay.train.offpolicy import OFFPOLICY_COLUMNS
 
-COLUMNS = ("iteration", "seed", "env_steps", "wall_s", "sps", *EPISODE_COLUMNS, *LEARN_COLUMNS)
+METRIC_COLUMNS = (*EPISODE_COLUMNS, *LEARN_COLUMNS, *OFFPOLICY_COLUMNS)  # empty where an algo has no such number
+COLUMNS = ("iteration", "seed", "env_steps", "wall_s", "sps", *METRIC_COLUMNS)
 
 
 def _fmt(v) -> str:
@@ -40,16 +42,17 @@ class MetricsLog:
 
     def write(self, iteration: int, seeds: list[int], env_steps: int, wall_s: float, sps: float,
               metrics: dict[str, list[float]]) -> None:
+        metrics = {**{k: [math.nan] * len(seeds) for k in METRIC_COLUMNS}, **metrics}
         lines = []
         for s, seed in enumerate(seeds):
             row = {"iteration": iteration, "seed": seed, "env_steps": env_steps, "wall_s": wall_s, "sps": sps}
-            row.update({k: metrics[k][s] for k in (*EPISODE_COLUMNS, *LEARN_COLUMNS)})
+            row.update({k: metrics[k][s] for k in METRIC_COLUMNS})
             lines.append(",".join(_fmt(row[k]) for k in COLUMNS))
         with open(self.path, "a") as f:
             f.write("\n".join(lines) + "\n")
         if self.tb is not None:
             for s, seed in enumerate(seeds):
-                for k in (*EPISODE_COLUMNS, *LEARN_COLUMNS):
+                for k in METRIC_COLUMNS:
                     v = metrics[k][s]
                     if not math.isnan(v):
                         self.tb.add_scalar(f"seed{seed}/{k}", v, env_steps)
@@ -67,7 +70,8 @@ def open_tensorboard(run_dir: Path):
         from torch.utils.tensorboard import SummaryWriter
     except ImportError:
         raise ValueError("--tensorboard needs the tensorboard package, which is not installed "
-                         "(pip install tensorboard), or leave --tensorboard off: metrics.csv has the same numbers") from None
+                         "(pip install tensorboard), or leave --tensorboard off: metrics.csv has the same "
+                         "numbers") from None
     return SummaryWriter(str(Path(run_dir) / "tensorboard"))
 
 

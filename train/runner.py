@@ -7,25 +7,36 @@
 from __future__ import annotations
 
 import math
+import sys
 import time
 from pathlib import Path
 
 from tirelay.config import RelayConfig
 from tirelay.io import atomic_write_text
+from tirelay.train.algos import make_learner
 from tirelay.train.checkpoint import CHECKPOINT_NAME, configs_of, load_checkpoint, save_checkpoint
 from tirelay.train.config import TrainConfig, run_config_toml
 from tirelay.train.learner import Learner
 from tirelay.train.logger import MetricsLog, plot_learning_curve
 
 # TrainConfig fields that a resumed run may change (the rest define the run).
-RESUMABLE_CHANGES = ("steps", "checkpoint_every", "tensorboard")
+RESUMABLE_CHANGES = ("steps", "checkpoint_every", "tensorboard", "threads")
+
+
+def set_threads(threads: int) -> None:
+    """torch's intra-op thread count for this process (0 leaves torch's default)."""
+    if threads > 0:
+        import torch
+
+        torch.set_num_threads(threads)
 
 
 def prepare_resume(run_dir: Path, changes: dict, env_changes: bool) -> tuple[RelayConfig, TrainConfig, dict]:
     """Configs of the run to resume, with the allowed `changes` applied; clear errors otherwise."""
     ckpt = Path(run_dir) / CHECKPOINT_NAME
     if not ckpt.exists():
-        raise FileNotFoundError(f"nothing to resume in {run_dir}: no {CHECKPOINT_NAME} (start a new run without --resume)")
+        raise FileNotFoundError(f"nothing to resume in {run_dir}: no {CHECKPOINT_NAME} "
+                                "(start a new run without --resume)")
     payload = load_checkpoint(ckpt)
     env_cfg, tc = configs_of(payload)
     if env_changes:
@@ -57,7 +68,8 @@ def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConf
         payload = None
     atomic_write_text(run_dir / "config.toml", run_config_toml(env_cfg, tc))
 
-    learner = Learner(env_cfg, tc)
+    set_threads(tc.threads)
+    learner = make_learner(env_cfg, tc)  # MAPPO's Learner, MADDPG or MASAC
     wall = 0.0
     if payload is not None:
         learner.load_state_dict(payload["learner"])
@@ -67,7 +79,8 @@ def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConf
     from tqdm import tqdm
 
     bar = tqdm(total=tc.steps, initial=min(learner.env_steps, tc.steps), unit="step", unit_scale=True,
-               dynamic_ncols=True, disable=not progress, desc=f"{tc.algo} x{tc.seeds}")
+               dynamic_ncols=True, disable=not progress, desc=f"{tc.algo} x{tc.seeds}",
+               mininterval=0.5 if sys.stderr.isatty() else 30.0)  # a log file gets a line per 30 s
     done_here = 0
     last_return = math.nan
     try:

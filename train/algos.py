@@ -1,0 +1,56 @@
+"""Which learner trains which `--algo`, and the one-replica actors of off-policy checkpoints.
+
+Every learner has the same interface (`iterate()`, `state_dict()`/`load_state_dict()`,
+`env_steps`, `iteration`, `timings`, `env_config`, `tc`, `actor`), so the runner, the
+checkpoints, evaluation and the benchmark treat them alike.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from tirelay.config import RelayConfig
+from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
+
+
+def make_learner(env_config: RelayConfig, tc: TrainConfig):
+    """The learner of `tc.algo`: MAPPO's `Learner` (mixgreedy, mappo), `MADDPG` or `MASAC`."""
+    if tc.algo == "maddpg":
+        from tirelay.train.maddpg import MADDPG
+
+        return MADDPG(env_config, tc)
+    if tc.algo == "masac":
+        from tirelay.train.masac import MASAC
+
+        return MASAC(env_config, tc)
+    from tirelay.train.learner import Learner
+
+    return Learner(env_config, tc)
+
+
+def offpolicy_actor(seeds: int, env_config: RelayConfig, tc: TrainConfig):
+    """An empty actor of an off-policy algo for `seeds` replicas."""
+    if tc.algo not in OFFPOLICY_ALGOS:
+        raise ValueError(f"{tc.algo!r} is not an off-policy algo ({OFFPOLICY_ALGOS})")
+    if tc.algo == "maddpg":
+        from tirelay.train.maddpg import make_actor
+    else:
+        from tirelay.train.masac import make_actor
+    return make_actor(seeds, env_config, tc)
+
+
+def offpolicy_replica_actor(payload: dict, env_config: RelayConfig, tc: TrainConfig, replica: int):
+    """Replica `replica`'s actors from an off-policy checkpoint payload, as a one-replica actor.
+    MADDPG's exploration std is the schedule's value at the checkpoint (stochastic evaluation)."""
+    full = offpolicy_actor(tc.seeds, env_config, tc)
+    full.load_state_dict(payload["learner"]["actor"])  # RuntimeError on a mismatch; the caller words it
+    one = offpolicy_actor(1, env_config, tc)
+    rows = slice(replica * env_config.n_uavs, (replica + 1) * env_config.n_uavs)
+    with torch.no_grad():
+        for p_one, p_full in zip(one.parameters(), full.parameters(), strict=True):
+            p_one.copy_(p_full[rows])
+    if tc.algo == "maddpg":
+        from tirelay.train.maddpg import noise_std
+
+        one.explore_std = noise_std(tc, int(payload["learner"].get("env_steps", tc.steps)))
+    return one

@@ -1,0 +1,96 @@
+"""Replay buffer for the off-policy baselines: one ring of transitions per replica, in torch tensors.
+
+Every env step writes the transitions of all worlds at once: replica s's Wr worlds go to
+the next Wr slots of ring s (the rings advance together, since every replica steps the
+same number of worlds). Sampling draws uniform indices among the written slots with each
+replica's own generator and gathers them in one `index_select` per field, so replica s
+of a population samples exactly what a solo run with its seed would.
+
+A transition of world w at step t (S replicas, N UAVs, C slots per replica):
+    obs         (S, C, N, D)   observations the actors saw
+    state       (S, C, Ds)     global state the critics see
+    action      (S, C, N, 3)   joint action in the normalised box [-1, 1]^3
+    reward      (S, C)         team reward
+    next_obs    (S, C, N, D)   observation after the step; for a world that finished, the
+    next_state  (S, C, Ds)     finished episode's last ones (final_obs / final_state), not
+                               the autoreset episode's first
+    terminated  (S, C, N)      UAV dead after the step (the env's per-UAV `terminated`)
+    alive       (S, C, N)      UAV alive when the step began (it acted)
+    truncated   (S, C)         the world hit max_steps; not a termination (bootstrap through it)
+"""
+
+from __future__ import annotations
+
+import torch
+
+FIELDS = ("obs", "state", "action", "reward", "next_obs", "next_state", "terminated", "alive", "truncated")
+
+
+class ReplayBuffer:
+    """S rings of `capacity` transitions each; `add` writes Wr worlds per ring, `sample` B per ring."""
+
+    def __init__(self, seeds: int, capacity: int, worlds: int, n_agents: int, obs_dim: int, state_dim: int,
+                 act_dim: int = 3) -> None:
+        if capacity < worlds:
+            raise ValueError(f"buffer_size={capacity} is smaller than one env step of a replica's {worlds} "
+                             "worlds; use buffer_size >= worlds")
+        self.S, self.C, self.Wr, self.N = S, C, Wr, N = seeds, capacity, worlds, n_agents
+        f32 = dict(dtype=torch.float32)
+        self.data = {
+            "obs": torch.zeros(S, C, N, obs_dim, **f32),
+            "state": torch.zeros(S, C, state_dim, **f32),
+            "action": torch.zeros(S, C, N, act_dim, **f32),
+            "reward": torch.zeros(S, C, **f32),
+            "next_obs": torch.zeros(S, C, N, obs_dim, **f32),
+            "next_state": torch.zeros(S, C, state_dim, **f32),
+            "terminated": torch.zeros(S, C, N, dtype=torch.bool),
+            "alive": torch.zeros(S, C, N, dtype=torch.bool),
+            "truncated": torch.zeros(S, C, dtype=torch.bool),
+        }
+        self.pos = 0  # next slot to write (the same in every ring)
+        self.size = 0  # written slots per ring, at most C
+        self._offsets = (torch.arange(S) * C)[:, None]  # ring s starts at flat row s * C
+
+    def add(self, **batch: torch.Tensor) -> None:
+        """Write one env step: each field shaped (S, Wr, ...) as in the class docstring (copied)."""
+        missing = sorted(set(FIELDS) - set(batch))
+        unknown = sorted(set(batch) - set(FIELDS))
+        if missing or unknown:
+            raise ValueError(f"ReplayBuffer.add needs exactly {FIELDS}; missing {missing}, unknown {unknown}")
+        slots = (torch.arange(self.Wr) + self.pos) % self.C
+        for k, v in batch.items():
+            self.data[k].index_copy_(1, slots, v.reshape(self.data[k][:, :self.Wr].shape))
+        self.pos = (self.pos + self.Wr) % self.C
+        self.size = min(self.size + self.Wr, self.C)
+
+    def sample_indices(self, batch_size: int, gens: list[torch.Generator]) -> torch.Tensor:
+        """(S, B) slot indices, uniform over the written slots, replica s drawn from gens[s]."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        return torch.stack([torch.randint(0, self.size, (batch_size,), generator=g) for g in gens])
+
+    def gather(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
+        """The transitions at (S, B) slot indices: each field (S, B, ...)."""
+        flat = (idx + self._offsets).reshape(-1)
+        S, B = idx.shape
+        return {k: v.reshape(S * self.C, *v.shape[2:]).index_select(0, flat).view(S, B, *v.shape[2:])
+                for k, v in self.data.items()}
+
+    def sample(self, batch_size: int, gens: list[torch.Generator]) -> dict[str, torch.Tensor]:
+        """B uniform transitions per replica: each field (S, B, ...)."""
+        return self.gather(self.sample_indices(batch_size, gens))
+
+    # ------------------------------------------------------------- state dict
+    def state_dict(self) -> dict:
+        """Only the written slots (a half-full buffer checkpoints half the bytes)."""
+        return {"pos": self.pos, "size": self.size, "data": {k: v[:, :self.size].clone() for k, v in self.data.items()}}
+
+    def load_state_dict(self, d: dict) -> None:
+        size = int(d["size"])
+        for k, v in d["data"].items():
+            if k not in self.data or tuple(v.shape[2:]) != tuple(self.data[k].shape[2:]) or v.shape[0] != self.S \
+                    or size > self.C:
+                raise ValueError(f"checkpoint replay field {k!r} has shape {tuple(v.shape)}, this run's buffer "
+                                 f"holds {tuple(self.data[k].shape) if k in self.data else 'no such field'}")
+            self.data[k][:, :size].copy_(v)
+        self.pos, self.size = int(d["pos"]), size

@@ -1,0 +1,329 @@
+"""Running a sweep: one worker process per run, resumable, safe to kill -9.
+
+Sweep folder layout:
+    sweep.json          the plan (runs, resolved configs, evaluation, paper values)
+    plans/RUN.toml      the run's config: `tirelay train --config plans/RUN.toml --out RUN`
+    logs/RUN.log        the worker's output; logs/RUN.lock is held while a worker runs
+    RUN/                a normal trainer run folder (config.toml, metrics.csv, checkpoint.pt, ...)
+    RUN/result.json     written atomically last: the run is finished exactly when it exists
+
+A worker (`tirelay sweep-run SWEEP_DIR RUN`) trains through the trainer's own command
+(`tirelay train ...`, or `--resume` when a checkpoint exists), evaluates the final policy
+and writes result.json. Workers are subprocesses (locally, or inside Ray tasks) that die
+with their parent (PR_SET_PDEATHSIG), and each holds its run's lock, so a killed sweep
+leaves no orphan writing into a run and a rerun can never train one run twice at once.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import fcntl
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from tirelay.io import atomic_write_json, atomic_write_text
+from tirelay.train.sweep import RunPlan, SweepError, SweepPlan
+
+PLAN_NAME = "sweep.json"
+RESULT_NAME = "result.json"
+RESULT_FORMAT = "tirelay-sweep-result"
+# Files `tirelay train` writes before its first checkpoint: a folder holding only these
+# has no progress to keep and is cleared before a fresh start.
+TRAINER_FILES = {"config.toml", "metrics.csv", "learning_curve.png", "tensorboard"}
+# Cost model for the estimates of `tirelay sweep` (docs/sweeps.md, "Costs"), measured on the
+# 2-core development machine while other engineers' training jobs shared it: world-steps/s
+# of one training worker over all its replicas with 3 UAVs, for the on-policy learners
+# (mixgreedy, mappo: 37k measured with one other job running, 17k-22k with several; 5 UAVs
+# and 7 GPs: 11k-13.5k) and the off-policy ones (masac, maddpg: 7.5k-7.8k), scaled by
+# (1 + n_uavs) / 4; evaluation world-steps/s; the start-up of one worker.
+TRAIN_WORLD_STEPS_PER_S = 25000.0
+OFFPOLICY_WORLD_STEPS_PER_S = 8000.0
+EVAL_WORLD_STEPS_PER_S = 100000.0
+WORKER_START_S = 10.0
+
+
+# ------------------------------------------------------------------ folder and state
+def load_plan(sweep_dir: str | Path) -> SweepPlan:
+    p = Path(sweep_dir) / PLAN_NAME
+    if not p.exists():
+        raise FileNotFoundError(f"{sweep_dir} is not a sweep folder: no {PLAN_NAME} (run `tirelay sweep` first)")
+    return SweepPlan.from_dict(json.loads(p.read_text()))
+
+
+def read_result(run_dir: Path) -> dict | None:
+    """The run's result.json, or None when the run is not finished."""
+    p = Path(run_dir) / RESULT_NAME
+    if not p.exists():
+        return None
+    try:
+        d = json.loads(p.read_text())
+    except json.JSONDecodeError:
+        return None  # cannot happen with atomic writes; treated as unfinished
+    return d if d.get("format") == RESULT_FORMAT else None
+
+
+def run_state(sweep_dir: Path, run: RunPlan) -> str:
+    """'unavailable', 'finished', 'resume' (a checkpoint exists), or 'new'."""
+    d = Path(sweep_dir) / run.name
+    if run.unavailable:
+        return "unavailable"
+    if read_result(d) is not None:
+        return "finished"
+    if (d / "checkpoint.pt").exists():
+        return "resume"
+    return "new"
+
+
+def check_run_folder(sweep_dir: Path, run: RunPlan) -> None:
+    """A run folder left by an earlier sweep must hold the run this plan describes."""
+    cfg = Path(sweep_dir) / run.name / "config.toml"
+    if run.unavailable or not cfg.exists():
+        return
+    from tirelay.train.config import TrainConfig, read_run_config
+
+    env, table = read_run_config(cfg)
+    saved = {"env": env.to_dict(), "train": TrainConfig.from_dict(table).to_dict()}
+    for part in ("env", "train"):
+        for key, want in getattr(run, part).items():
+            have = saved[part].get(key)
+            if have != want:
+                hint = " (another budget?)" if key in ("steps", "seeds", "worlds") else ""
+                raise SweepError(f"run folder {cfg.parent} holds a different run: {part} field {key} is {have!r} "
+                                 f"there, this sweep plans {want!r}{hint}; choose another --out, or delete "
+                                 "that folder")
+
+
+def prepare_sweep_dir(sweep_dir: Path, plan: SweepPlan) -> list[str]:
+    """Write sweep.json and plans/*.toml; check existing run folders. Returns notes to print."""
+    from tirelay.train.config import run_config_toml
+
+    sweep_dir = Path(sweep_dir)
+    for run in plan.runs:
+        check_run_folder(sweep_dir, run)
+    notes = []
+    old = sweep_dir / PLAN_NAME
+    if old.exists():
+        try:
+            previous = {r["name"] for r in json.loads(old.read_text())["runs"]}
+        except (json.JSONDecodeError, KeyError):
+            previous = set()
+        gone = sorted(previous - {r.name for r in plan.runs})
+        if gone:
+            notes.append(f"runs of the previous plan no longer planned (left in place, not reported): {gone}")
+    atomic_write_json(sweep_dir / PLAN_NAME, plan.to_dict())
+    for run in plan.runs:
+        if not run.unavailable:
+            env, tc = run.configs()
+            atomic_write_text(sweep_dir / "plans" / f"{run.name}.toml", run_config_toml(env, tc))
+    (sweep_dir / "logs").mkdir(exist_ok=True)
+    return notes
+
+
+# ------------------------------------------------------------------ the worker
+@contextmanager
+def run_lock(sweep_dir: Path, name: str, wait_s: float = 30.0):
+    """Exclusive lock of one run (released by the kernel when its holder dies)."""
+    path = Path(sweep_dir) / "logs" / f"{name}.lock"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a+") as f:
+        deadline = time.monotonic() + wait_s
+        while True:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    raise SweepError(f"run {name} is being trained by another process (lock {path} held "
+                                     f"for {wait_s:.0f} s); let it finish or stop it first") from None
+                time.sleep(0.2)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def worker(sweep_dir: str | Path, name: str) -> int:
+    """Train (or resume) run `name` of the sweep, evaluate it, write its result.json."""
+    from tirelay.cli import main as tirelay_main
+    from tirelay.train.run_eval import evaluate_run
+
+    sweep_dir = Path(sweep_dir)
+    plan = load_plan(sweep_dir)
+    run = plan.run(name)
+    if run.unavailable:
+        print(f"run {name}: {run.unavailable}")
+        return 3
+    run_dir = sweep_dir / name
+    with run_lock(sweep_dir, name):
+        if read_result(run_dir) is not None:
+            print(f"run {name} is already finished ({run_dir / RESULT_NAME})")
+            return 0
+        check_run_folder(sweep_dir, run)
+        t0 = time.time()
+        if (run_dir / "checkpoint.pt").exists():
+            print(f"run {name}: resuming from {run_dir / 'checkpoint.pt'}", flush=True)
+            argv = ["train", "--out", str(run_dir), "--resume", "--no-progress"]
+        else:
+            if run_dir.exists():
+                _clear_unstarted(run_dir)
+            argv = ["train", "--config", str(sweep_dir / "plans" / f"{name}.toml"), "--out", str(run_dir),
+                    "--no-progress"]
+        print("$ tirelay " + " ".join(argv), flush=True)
+        rc = tirelay_main(argv)
+        if rc != 0:
+            print(f"run {name}: training failed (exit {rc})", flush=True)
+            return rc
+        ev = plan.evaluate
+        print(f"run {name}: evaluating on {ev['episodes']} fresh worlds per replica and setting", flush=True)
+        evaluation = evaluate_run(run_dir, ev["episodes"], ev["deterministic"], ev["seed"], ev["at"])
+        result = {"format": RESULT_FORMAT, "version": 1, "sweep": plan.name, "budget": plan.budget, "run": name,
+                  "label": run.label, "params": run.params, "evaluation": evaluation,
+                  "worker_wall_s": time.time() - t0,
+                  "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        atomic_write_json(run_dir / RESULT_NAME, json.loads(json.dumps(result, default=float)))
+        r = evaluation["settings"][0]["across"]["return"]
+        print(f"run {name}: finished; evaluated return {r['mean']:.2f} ± {r['ci95']:.2f} (95% CI over "
+              f"{r['n']} seeds)", flush=True)
+        return 0
+
+
+def _clear_unstarted(run_dir: Path) -> None:
+    """Remove a run folder that never reached its first checkpoint (nothing to resume)."""
+    extra = [p.name for p in run_dir.iterdir() if p.name not in TRAINER_FILES and not p.name.startswith(".")]
+    if extra:
+        raise SweepError(f"{run_dir} has no checkpoint to resume but holds {sorted(extra)}, which the trainer "
+                         "did not write; move them away and rerun")
+    shutil.rmtree(run_dir)
+
+
+# ------------------------------------------------------------------ launching workers
+def _die_with_parent() -> None:  # runs in the child between fork and exec
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+
+
+def worker_command(sweep_dir: Path, name: str) -> list[str]:
+    return [sys.executable, "-m", "tirelay.cli", "sweep-run", str(sweep_dir), name]
+
+
+def worker_env(jobs: int) -> dict[str, str]:
+    """The worker's environment: torch on one thread, the simulator on cores / jobs threads,
+    unless the caller set them. (Two torch threads on the 2-core development machine, while
+    other jobs ran, made training 7-10x slower: the small MLPs gain nothing from a second
+    thread and OpenMP threads stall when a core is taken.)"""
+    env = dict(os.environ)
+    env.setdefault("OMP_NUM_THREADS", "1")
+    env.setdefault("MKL_NUM_THREADS", "1")
+    env.setdefault("TIRELAY_THREADS", str(max(1, (os.cpu_count() or 1) // max(1, jobs))))
+    return env
+
+
+def start_worker(sweep_dir: Path, name: str, jobs: int = 1) -> subprocess.Popen:
+    log = open(Path(sweep_dir) / "logs" / f"{name}.log", "a")
+    log.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} worker start (pid of sweep {os.getpid()})\n")
+    log.flush()
+    try:
+        return subprocess.Popen(worker_command(sweep_dir, name), stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, env=worker_env(jobs), preexec_fn=_die_with_parent)
+    finally:
+        log.close()  # the child holds its own descriptor
+
+
+def run_worker_blocking(sweep_dir: str, name: str, jobs: int = 1) -> dict[str, Any]:
+    """Run one worker to completion (what a Ray task does); its exit code and log tail."""
+    t0 = time.time()
+    rc = start_worker(Path(sweep_dir), name, jobs).wait()
+    return {"name": name, "rc": rc, "wall_s": time.time() - t0, "log_tail": log_tail(Path(sweep_dir), name)}
+
+
+def log_tail(sweep_dir: Path, name: str, lines: int = 6) -> str:
+    p = Path(sweep_dir) / "logs" / f"{name}.log"
+    return "\n".join(p.read_text(errors="replace").splitlines()[-lines:]) if p.exists() else ""
+
+
+def run_local(sweep_dir: Path, names: list[str], jobs: int, say=print) -> dict[str, int]:
+    """Run workers for `names`, `jobs` at a time; {name: exit code}."""
+    pending, running, codes = list(names), {}, {}
+    try:
+        while pending or running:
+            while pending and len(running) < jobs:
+                name = pending.pop(0)
+                running[name] = (start_worker(sweep_dir, name, jobs), time.time())
+                say(f"[start] {name}")
+            for name, (proc, t0) in list(running.items()):
+                rc = proc.poll()
+                if rc is not None:
+                    del running[name]
+                    codes[name] = rc
+                    _say_done(say, sweep_dir, name, rc, time.time() - t0)
+            time.sleep(0.2)
+    finally:
+        for proc, _ in running.values():  # Ctrl-C: stop the workers (their checkpoints are atomic)
+            proc.terminate()
+    return codes
+
+
+def run_ray(sweep_dir: Path, names: list[str], address: str, jobs: int | None, say=print) -> dict[str, int]:
+    """Submit one Ray task per run to the cluster at `address`; {name: exit code}.
+
+    The workers read and write `sweep_dir`: on a multi-node cluster it must be on a shared
+    filesystem, and tirelay installed on every node."""
+    try:
+        import ray
+    except ImportError:
+        raise SweepError("--ray needs the ray package, which is not installed here "
+                         "(pip install 'tirelay[ray]'), or run locally with --jobs") from None
+    ray.init(address=address, log_to_driver=False)
+    task = ray.remote(num_cpus=1, max_retries=0)(run_worker_blocking)
+    limit = jobs or len(names)
+    pending, refs, codes = list(names), {}, {}
+    t_start = {}
+    try:
+        while pending or refs:
+            while pending and len(refs) < limit:
+                name = pending.pop(0)
+                refs[task.remote(str(Path(sweep_dir).resolve()), name, os.cpu_count() or 1)] = name
+                t_start[name] = time.time()
+                say(f"[submit] {name}")
+            done, _ = ray.wait(list(refs), num_returns=1, timeout=1.0)
+            for ref in done:
+                name = refs.pop(ref)
+                try:
+                    rc = ray.get(ref)["rc"]
+                except Exception as e:  # a task the cluster lost: report it, carry on
+                    say(f"[ray error] {name}: {type(e).__name__}: {str(e).splitlines()[0][:200]}")
+                    rc = 1
+                codes[name] = rc
+                _say_done(say, sweep_dir, name, rc, time.time() - t_start[name])
+    finally:
+        for ref in refs:
+            ray.cancel(ref, force=True)
+        ray.shutdown()
+    return codes
+
+
+def _say_done(say, sweep_dir: Path, name: str, rc: int, wall: float) -> None:
+    if rc == 0:
+        say(f"[done]  {name} ({wall:.0f} s)")
+    else:
+        say(f"[FAILED] {name} (exit {rc}, {wall:.0f} s); last lines of logs/{name}.log:\n"
+            + "\n".join("    " + line for line in log_tail(sweep_dir, name).splitlines()))
+
+
+# ------------------------------------------------------------------ cost estimate
+def estimate_seconds(plan: SweepPlan, run: RunPlan) -> float:
+    """Rough wall seconds of one run on the development machine (see the constants above)."""
+    tc, env = run.train, run.env
+    rate = OFFPOLICY_WORLD_STEPS_PER_S if tc.get("algo") in ("masac", "maddpg") else TRAIN_WORLD_STEPS_PER_S
+    train = tc["seeds"] * tc["steps"] * (1 + env["n_uavs"]) / 4 / rate
+    settings = 1 + sum(len(v) for v in plan.evaluate["at"].values())
+    ev = tc["seeds"] * settings * plan.evaluate["episodes"] * env["max_steps"] / EVAL_WORLD_STEPS_PER_S
+    return WORKER_START_S + train + ev
