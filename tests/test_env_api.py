@@ -113,3 +113,18 @@ def test_non_finite_action_is_caught_in_a_large_batch_too():
     assert torch.equal(env.uav_pos, before)  # nothing moved
     a[4000, 2, 2] = 30.0
     env.step(a)
+
+
+def test_state_dict_restores_the_simulator_exactly():
+    cfg = RelayConfig(max_steps=8)
+    env = RelayEnv(cfg, 5, seed=3)
+    for _ in range(5):
+        env.step(hover(env))
+    saved = env.state_dict()
+    after = [env.step(hover(env)).reward.clone() for _ in range(6)]
+    other = RelayEnv(cfg, 5, seed=99)
+    other.load_state_dict(saved)
+    again = [other.step(hover(other)).reward.clone() for _ in range(6)]
+    assert all(torch.equal(a, b) for a, b in zip(after, again))
+    with pytest.raises(ValueError, match="does not fit this env"):
+        RelayEnv(cfg, 4, seed=3).load_state_dict(saved)

@@ -40,7 +40,7 @@ def test_resume_after_a_kill_gives_the_same_iterations_as_an_uninterrupted_run(t
     for a, b in zip(resumed.critic.parameters(), full.critic.parameters(), strict=True):
         torch.testing.assert_close(a, b, rtol=0, atol=0)
     assert rows(tmp_path) == rows(full_dir)  # rows of iteration 3 from before the kill were replaced
-    for a, b in zip(resumed.env._buf.values(), full.env._buf.values()):
+    for a, b in zip(resumed.env.state_dict().values(), full.env.state_dict().values(), strict=True):
         assert torch.equal(a, b)
     assert (tmp_path / "learning_curve.png").exists()
 

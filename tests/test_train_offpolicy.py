@@ -90,7 +90,7 @@ def test_stored_next_obs_and_state_of_finished_worlds_are_the_final_ones():
     assert bool(buf.data["truncated"][0, last].all()) and not bool(buf.data["terminated"][0, last].all(-1).any())
     torch.testing.assert_close(buf.data["next_state"][0, last], info["final_state"])
     torch.testing.assert_close(buf.data["next_obs"][0, last], info["final_obs"])
-    assert not torch.equal(buf.data["next_state"][0, last], learner.env._result.state)  # not the autoreset one
+    assert not torch.equal(buf.data["next_state"][0, last], learner.env.state)  # not the autoreset one
     # inside an episode, next_state is the next step's state
     torch.testing.assert_close(buf.data["next_state"][0, :learner.Wr], buf.data["state"][0, learner.Wr:2 * learner.Wr])
 
@@ -272,7 +272,7 @@ def test_load_policy_of_an_off_policy_run_acts_with_the_tanh_mean(tmp_path):
                     progress=False)
     policy, cfg = load_policy(tmp_path, replica=1, deterministic=True)
     env = RelayEnv(cfg, 4, seed=7)
-    obs = env._result.obs.transpose(0, 1)  # (N, W, D)
+    obs = env.obs.transpose(0, 1)  # (N, W, D)
     mean = learner.actor.mean(obs.repeat(2, 1, 1))[2:4].detach()  # replica 1's UAVs
     low, high = torch.tensor(cfg.action_low), torch.tensor(cfg.action_high)
     torch.testing.assert_close(policy(env), (low + (mean + 1) / 2 * (high - low)).transpose(0, 1))

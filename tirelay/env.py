@@ -128,6 +128,31 @@ class RelayEnv:
 
     # ------------------------------------------------------- state (views)
     @property
+    def obs(self) -> torch.Tensor:
+        """(W, N, obs_dim): the current observation (what the last reset/step returned)."""
+        return self._result.obs
+
+    @property
+    def state(self) -> torch.Tensor:
+        """(W, state_dim): the current global state."""
+        return self._result.state
+
+    def state_dict(self) -> dict[str, torch.Tensor]:
+        """Everything the simulator holds (copies), for exact checkpoints."""
+        return {f"buf_{k}": v.clone() for k, v in self._buf.items()}  # seeds, counters included
+
+    def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        """Restore `state_dict()` of an env with the same config and number of worlds."""
+        for k, v in self._buf.items():
+            saved = state.get(f"buf_{k}")
+            if saved is None or saved.shape != v.shape or saved.dtype != v.dtype:
+                raise ValueError(f"env state does not fit this env ({self.num_worlds} worlds of this config): "
+                                 f"buffer {k!r} is {None if saved is None else tuple(saved.shape)}, "
+                                 f"expected {tuple(v.shape)}")
+        for k, v in self._buf.items():
+            v.copy_(state[f"buf_{k}"])
+
+    @property
     def action_low(self) -> torch.Tensor:
         return torch.tensor(self.config.action_low, dtype=torch.float32)
 

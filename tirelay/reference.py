@@ -88,7 +88,8 @@ class ReferenceEnv:
             self._reset_world(w)
         obs = np.stack([self._observe(w) for w in range(self.num_worlds)])
         state = np.stack([self._state(w) for w in range(self.num_worlds)])
-        return torch.from_numpy(obs), torch.from_numpy(state)
+        self.obs, self.state = torch.from_numpy(obs), torch.from_numpy(state)
+        return self.obs, self.state
 
     def _key(self, w: int, step: int) -> np.ndarray:
         return rng.world_key(int(self._world_seed[w]), int(self._world_id[w]), int(self._episode[w]), step)
@@ -182,8 +183,9 @@ class ReferenceEnv:
                 self._reset_world(w)
                 obs[w], state[w] = self._observe(w), self._state(w)
 
+        self.obs, self.state = torch.from_numpy(obs), torch.from_numpy(state)
         return StepResult(
-            obs=torch.from_numpy(obs), state=torch.from_numpy(state), reward=torch.from_numpy(reward),
+            obs=self.obs, state=self.state, reward=torch.from_numpy(reward),
             terminated=torch.from_numpy(terminated), truncated=torch.from_numpy(truncated),
             info={name: torch.from_numpy(value) for name, value in info.items()})
 

@@ -76,16 +76,7 @@ def configs_of(payload: dict) -> tuple[RelayConfig, TrainConfig]:
 
 def current_obs(env) -> torch.Tensor:
     """The observation the env would hand a policy now: (W, N, obs_dim)."""
-    obs = getattr(env, "obs", None)
-    if isinstance(obs, torch.Tensor):
-        return obs
-    if hasattr(env, "_result"):  # RelayEnv keeps its latest obs in the result views
-        return env._result.obs
-    if hasattr(env, "_observe"):  # ReferenceEnv
-        import numpy as np
-
-        return torch.from_numpy(np.stack([env._observe(w) for w in range(env.num_worlds)]))
-    raise TypeError(f"cannot read observations from {type(env).__name__}")
+    return env.obs
 
 
 class TrainedPolicy:

@@ -106,7 +106,7 @@ def register(sub, bench_sub) -> None:
     b.add_argument("--iterations", type=int, default=2, help="at least this many timed iterations (default 2)")
     b.add_argument("--seconds", type=float, default=10.0, help="and at least this long (default 10 s)")
     b.add_argument("--worlds", type=int, default=None, help="worlds per replica (default: the preset's)")
-    b.add_argument("--threads", type=int, default=0, help="torch intra-op threads (default 0 = torch's default)")
+    b.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1; 0 = torch's default)")
     b.add_argument("--json", metavar="PATH", help="also write the results as JSON to PATH")
     _add_env_config_args(b, "RelayConfig")
     b.set_defaults(func=_cmd_bench_train)

@@ -144,9 +144,10 @@ class TrainConfig:
     """Iterations between checkpoints (one is also written at the end)."""
     tensorboard: bool = False
     """Also write TensorBoard events (needs the tensorboard package)."""
-    threads: int = 0
-    """torch intra-op threads; 0 = torch's default (one per core). On a machine shared with other
-    jobs use 1: two threads that wait on each other at every op ran ~30x slower there."""
+    threads: int = 1
+    """torch intra-op threads (0 = torch's default, one per core). 1 by default: with more, torch's
+    OpenMP workers spin between ops and compete with the simulator's threads and other jobs
+    (7-30x slower measured on a shared 2-core machine)."""
 
     def __post_init__(self) -> None:
         eps = self.eps if self.eps is not None else (PAPER_EPS if self.algo == "mixgreedy" else 0.0)

@@ -124,8 +124,8 @@ class Learner:
         log_std = self._std_view()
         std = log_std.exp()
         env, info = self.env, self.env.info
-        obs_now = env._result.obs.view(S, Wr, N, -1).transpose(1, 2)  # (S, N, Wr, D) views of env buffers
-        state_now = env._result.state.view(S, Wr, -1)
+        obs_now = env.obs.view(S, Wr, N, -1).transpose(1, 2)  # (S, N, Wr, D) views of env buffers
+        state_now = env.state.view(S, Wr, -1)
         alive_now = env.alive.view(S, Wr, N).transpose(1, 2)
         t_env = 0.0
         for t in range(T):
@@ -334,7 +334,7 @@ class Learner:
         return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
                 "optimizer": self.opt.state_dict(), "value_norm": self.value_norm.state_dict(),
                 "generators": [g.get_state() for g in self.gens], "iteration": self.iteration,
-                "env_steps": self.env_steps, "env_buffers": {k: v.clone() for k, v in self.env._buf.items()}}
+                "env_steps": self.env_steps, "env": self.env.state_dict()}
 
     def load_state_dict(self, d: dict) -> None:
         self.actor.load_state_dict(d["actor"])
@@ -344,8 +344,4 @@ class Learner:
         for g, st in zip(self.gens, d["generators"], strict=True):
             g.set_state(st)
         self.iteration, self.env_steps = int(d["iteration"]), int(d["env_steps"])
-        for k, v in d["env_buffers"].items():
-            if self.env._buf[k].shape != v.shape:
-                raise ValueError(f"checkpoint env buffer {k!r} has shape {tuple(v.shape)}, this run needs "
-                                 f"{tuple(self.env._buf[k].shape)} (different worlds, seeds or env config)")
-            self.env._buf[k].copy_(v)
+        self.env.load_state_dict(d["env"])

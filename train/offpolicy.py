@@ -143,8 +143,8 @@ class OffPolicyLearner:
         """One env step of every world into the buffer; returns the gradient updates now due."""
         S, Wr, N = self.S, self.Wr, self.N
         env, info = self.env, self.env.info
-        self._obs.copy_(env._result.obs.view(S, Wr, N, -1))  # the env overwrites these in step()
-        self._state.copy_(env._result.state.view(S, Wr, -1))
+        self._obs.copy_(env.obs.view(S, Wr, N, -1))  # the env overwrites these in step()
+        self._state.copy_(env.state.view(S, Wr, -1))
         self._alive.copy_(env.alive.view(S, Wr, N))
         a = self.act(self._obs)
         scaled = self.low + (a + 1.0) * 0.5 * self.span
@@ -231,7 +231,7 @@ class OffPolicyLearner:
                 "replay": self.buffer.state_dict(), "generators": [g.get_state() for g in self.gens],
                 "iteration": self.iteration, "env_steps": self.env_steps, "updates": self.updates,
                 "learn_steps": self.learn_steps,
-                "env_buffers": {k: v.clone() for k, v in self.env._buf.items()}}
+                "env": self.env.state_dict()}
 
     def load_state_dict(self, d: dict) -> None:
         for k, v in self._nets().items():
@@ -241,8 +241,4 @@ class OffPolicyLearner:
             g.set_state(st)
         self.iteration, self.env_steps = int(d["iteration"]), int(d["env_steps"])
         self.updates, self.learn_steps = int(d["updates"]), int(d["learn_steps"])
-        for k, v in d["env_buffers"].items():
-            if self.env._buf[k].shape != v.shape:
-                raise ValueError(f"checkpoint env buffer {k!r} has shape {tuple(v.shape)}, this run needs "
-                                 f"{tuple(self.env._buf[k].shape)} (different worlds, seeds or env config)")
-            self.env._buf[k].copy_(v)
+        self.env.load_state_dict(d["env"])

@@ -42,10 +42,10 @@ TRAINER_FILES = {"config.toml", "metrics.csv", "learning_curve.png", "tensorboar
 # 2-core development machine while other engineers' training jobs shared it: world-steps/s
 # of one training worker over all its replicas with 3 UAVs, for the on-policy learners
 # (mixgreedy, mappo: 37k measured with one other job running, 17k-22k with several; 5 UAVs
-# and 7 GPs: 11k-13.5k) and the off-policy ones (masac, maddpg: 7.5k-7.8k), scaled by
+# and 7 GPs: 11k-13.5k) and the off-policy ones (masac, maddpg: 5k-7.8k), scaled by
 # (1 + n_uavs) / 4; evaluation world-steps/s; the start-up of one worker.
 TRAIN_WORLD_STEPS_PER_S = 25000.0
-OFFPOLICY_WORLD_STEPS_PER_S = 8000.0
+OFFPOLICY_WORLD_STEPS_PER_S = 6000.0
 EVAL_WORLD_STEPS_PER_S = 100000.0
 WORKER_START_S = 10.0
 
