@@ -116,25 +116,28 @@ class TrainConfig:
     # --- off-policy baselines: masac, maddpg (docs/baselines.md) ---
     buffer_size: int = 200_000
     """Replay capacity in world-steps per replica; the oldest are overwritten (masac, maddpg)."""
-    batch_size: int = 1024
+    batch_size: int = 256
     """Transitions per replica in each gradient update (masac, maddpg)."""
-    updates_per_step: float = 1.0
+    updates_per_step: float = 4.0
     """Gradient updates of every network per env step of all worlds (= worlds world-steps per replica);
     fractions carry over (masac, maddpg)."""
     warmup_steps: int = 10_000
     """World-steps per replica of uniform random actions before learning starts (masac, maddpg)."""
     tau: float = 0.005
-    """Polyak rate of the target networks, θ' <- τ θ + (1 - τ) θ' after every update (masac, maddpg);
-    the actors learn at lr, the critics at critic_lr."""
+    """Polyak rate of the target networks, θ' <- τ θ + (1 - τ) θ' after every update (masac, maddpg)."""
+    pi_lr: float = 5e-4
+    """Adam learning rate of the actors (masac, maddpg; MAPPO's is lr)."""
+    q_lr: float = 1e-3
+    """Adam learning rate of the Q critics (masac, maddpg; MAPPO's is critic_lr)."""
     alpha_lr: float = 3e-4
     """Adam learning rate of the entropy temperatures (masac)."""
     alpha_init: float = 0.1
     """Initial entropy temperature α of every UAV (masac)."""
     target_entropy: float = -3.0
     """Entropy each UAV's policy is steered to, in nats on the normalised action box (masac; -act_dim)."""
-    noise_std: float = 0.3
+    noise_std: float = 0.5
     """Initial std of the Gaussian exploration noise on the normalised actions (maddpg)."""
-    noise_std_end: float = 0.05
+    noise_std_end: float = 0.1
     """Final std of the exploration noise (maddpg)."""
     noise_decay: float = 0.5
     """Fraction of the budget over which the noise std falls linearly to noise_std_end (maddpg)."""
@@ -210,7 +213,7 @@ class TrainConfig:
         for name in ("buffer_size", "batch_size"):
             need(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
         need(self.warmup_steps >= 0, f"warmup_steps must be >= 0, got {self.warmup_steps}")
-        for name in ("updates_per_step", "alpha_lr", "alpha_init"):
+        for name in ("updates_per_step", "pi_lr", "q_lr", "alpha_lr", "alpha_init"):
             need(getattr(self, name) > 0, f"{name} must be > 0, got {getattr(self, name)}")
         need(0.0 < self.tau <= 1.0, f"tau must be in (0, 1], got {self.tau}")
         for name in ("noise_std", "noise_std_end"):

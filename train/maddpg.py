@@ -49,8 +49,8 @@ class MADDPG(OffPolicyLearner):
         self.init_replicas(self.actor, self.critic)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=tc.lr, eps=tc.adam_eps)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=tc.critic_lr, eps=tc.adam_eps)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=tc.pi_lr, eps=tc.adam_eps)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=tc.q_lr, eps=tc.adam_eps)
         self.actor.explore_std = noise_std(tc, 0)
         self._eye = torch.eye(N, dtype=torch.bool)
 
@@ -66,7 +66,7 @@ class MADDPG(OffPolicyLearner):
                 "critic_target": self.critic_target, "actor_opt": self.actor_opt, "critic_opt": self.critic_opt}
 
     def _optimizers(self):
-        return [(self.actor_opt, self.tc.lr), (self.critic_opt, self.tc.critic_lr)]
+        return [(self.actor_opt, self.tc.pi_lr), (self.critic_opt, self.tc.q_lr)]
 
     def _policy(self, actor: TanhActor, obs: torch.Tensor) -> torch.Tensor:
         """obs (S, B, N, D) -> deterministic actions (S, B, N, 3)."""

@@ -47,8 +47,8 @@ class MASAC(OffPolicyLearner):
         self.init_replicas(self.actor, self.critic)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = torch.nn.Parameter(torch.full((S, N), math.log(tc.alpha_init)))
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=tc.lr, eps=tc.adam_eps)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=tc.critic_lr, eps=tc.adam_eps)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=tc.pi_lr, eps=tc.adam_eps)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=tc.q_lr, eps=tc.adam_eps)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=tc.alpha_lr, eps=tc.adam_eps)
         self._noise_b = None
 
@@ -58,7 +58,7 @@ class MASAC(OffPolicyLearner):
                 "critic_opt": self.critic_opt, "alpha_opt": self.alpha_opt}
 
     def _optimizers(self):
-        return [(self.actor_opt, self.tc.lr), (self.critic_opt, self.tc.critic_lr), (self.alpha_opt, self.tc.alpha_lr)]
+        return [(self.actor_opt, self.tc.pi_lr), (self.critic_opt, self.tc.q_lr), (self.alpha_opt, self.tc.alpha_lr)]
 
     def _draw_noise(self, B: int) -> torch.Tensor:
         """(S*N, B, 3) standard normals, replica s's rows from its own generator."""
