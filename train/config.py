@@ -116,9 +116,9 @@ class TrainConfig:
     # --- off-policy baselines: masac, maddpg (docs/baselines.md) ---
     buffer_size: int = 200_000
     """Replay capacity in world-steps per replica; the oldest are overwritten (masac, maddpg)."""
-    batch_size: int = 256
+    batch_size: int = 1024
     """Transitions per replica in each gradient update (masac, maddpg)."""
-    updates_per_step: float = 4.0
+    updates_per_step: float = 1.0
     """Gradient updates of every network per env step of all worlds (= worlds world-steps per replica);
     fractions carry over (masac, maddpg)."""
     warmup_steps: int = 10_000
