@@ -44,7 +44,7 @@ def register(sub, bench_sub) -> None:
     p.set_defaults(func=_cmd_sweep_run)
 
     p = sub.add_parser("report", help="figures and a Markdown report of one or more sweep folders",
-                       description="Learning curves (mean, 95%% CI band over seeds), reward terms, "
+                       description="Learning curves (mean, 95% CI band over seeds), reward terms, "
                                    "generalisation curves and report.md with average rewards, leads over "
                                    "MAPPO, t-tests and the paper's values side by side.")
     p.add_argument("sweep_dirs", nargs="+", metavar="SWEEP_DIR")
