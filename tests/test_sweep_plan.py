@@ -70,16 +70,6 @@ def test_run_values_override_the_budget_and_the_budget_overrides_train(tmp_path)
     assert [r.train["seeds"] for r in plan.runs] == [2, 2]
 
 
-def test_algorithms_the_trainer_does_not_accept_yet_are_planned_as_unavailable(tmp_path, monkeypatch):
-    import tirelay.train.sweep as sweep
-
-    monkeypatch.setattr(sweep, "ALGOS", ("mixgreedy", "mappo"))  # a trainer without the off-policy baselines
-    plan = plan_sweep(write(tmp_path, BASE + '[[run]]\nalgo = "masac"\nlabel = "MASAC"\n'))
-    masac = plan.run("algo=masac")
-    assert masac.unavailable.startswith("unavailable: ") and "masac" in masac.unavailable
-    assert not plan.run("algo=mappo").unavailable
-
-
 @pytest.mark.parametrize("edit, fragment", [
     (lambda t: t + "[trian]\nlr = 1\n", "unknown table [trian]"),
     (lambda t: t.replace("[train]\n", "[train]\nepsilon = 0.5\n"), "unknown key 'epsilon'"),

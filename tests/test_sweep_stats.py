@@ -95,10 +95,9 @@ def _fake_run(sweep_dir, name, label, algo, returns):
 
 
 def test_the_report_shows_the_worked_example(tmp_path):
-    why = "unavailable: TrainConfig does not accept algo 'masac' yet"
     runs = [_fake_run(tmp_path, "algo=mixgreedy", "MG", "mixgreedy", A),
             _fake_run(tmp_path, "algo=mappo", "MAPPO", "mappo", B),
-            RunPlan("algo=masac", "MASAC", {"algo": "masac"}, {}, {"algo": "masac"}, why)]
+            RunPlan("algo=masac", "MASAC", {"algo": "masac"}, {}, {"algo": "masac"})]  # no result.json yet
     plan = SweepPlan("worked", "quick", "by hand", runs, evaluate={"episodes": 10, "deterministic": True,
                                                                   "seed": 1_000_003, "at": {}},
                      paper={"average_reward": {"MG": 43.42, "MAPPO": 29.76}, "lead_over_mappo_pct": 45.9})
@@ -111,7 +110,7 @@ def test_the_report_shows_the_worked_example(tmp_path):
     assert "4.00 ± 25.41" in text and "+300.0%" in text  # mean ± t(0.975, 1) s / sqrt(2)
     assert "Lead of MG over MAPPO: paper +45.9%, ours +300.0%." in text
     assert "the same as the paper" in text
-    assert f"| — | MASAC | `algo=masac` | 0 | {why} |" in text and f"- `algo=masac`: {why}" in text
+    assert "| — | MASAC | `algo=masac` | 0 | not finished |" in text
 
 
 def _fake_curve_run(sweep_dir, name, label, params, n_uavs, level):

@@ -103,7 +103,7 @@ def test_load_policy_acts_under_other_nfz_counts(uninterrupted):
         env.step(a)
     # the deterministic action is the replica's Gaussian mean, rescaled to the box
     env = RelayEnv(cfg, 4, seed=7)
-    obs = env._result.obs.transpose(0, 1)
+    obs = env.obs.transpose(0, 1)
     mean = full.actor.mean(obs.reshape(-1, 4, obs.shape[-1]).repeat(2, 1, 1))[2:4].detach()
     want = low + (mean.clamp(-1, 1) + 1) / 2 * (high - low)
     torch.testing.assert_close(policy(env), want.transpose(0, 1))

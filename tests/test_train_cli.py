@@ -44,7 +44,6 @@ def test_train_writes_the_run_folder_and_refuses_to_overwrite_it(tmp_path, capsy
 
 
 def test_tensorboard_without_the_package_is_a_clear_error(tmp_path, capsys):
-    pytest.importorskip("torch")
     try:
         import tensorboard  # noqa: F401
         pytest.skip("tensorboard is installed here")

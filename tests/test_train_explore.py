@@ -62,5 +62,7 @@ def test_share_of_replaced_actions_matches_epsilon_per_replica():
     assert bool((a.abs() <= 1).all())
     assert float(a.mean().abs()) < 0.03 and abs(float(a.var()) - 1 / 3) < 0.03
     # and the recorded behaviour density is the mixture at this ε
-    want = behaviour_log_prob(learner.logp, learner.act, eps)
-    torch.testing.assert_close(learner.logb, want)
+    # written out: U = 1/8 on the box [-1, 1]^3 (every recorded action here is inside it)
+    inside = (learner.act.abs() <= 1).all(-1)
+    want = torch.log(eps / 8 + (1 - eps) * learner.logp.double().exp()).float()
+    torch.testing.assert_close(learner.logb[inside], want[inside], rtol=1e-5, atol=1e-5)

@@ -187,7 +187,10 @@ def test_the_squashed_actor_log_prob_is_of_its_own_samples():
     a, logp = actor.rsample(obs, noise)
     mu, log_std = actor.dist(obs)
     torch.testing.assert_close(a, torch.tanh(mu + log_std.exp() * noise))
-    torch.testing.assert_close(logp, squashed_gaussian_log_prob(mu + log_std.exp() * noise, mu, log_std))
+    u = (mu + log_std.exp() * noise).double()  # the pre-squash sample; its density, computed directly
+    normal = torch.distributions.Normal(mu.double(), log_std.double().exp())
+    direct = (normal.log_prob(u) - torch.log(1 - torch.tanh(u) ** 2)).sum(-1)
+    torch.testing.assert_close(logp.double(), direct, rtol=1e-4, atol=1e-4)
     assert bool((a.abs() < 1).all())
 
 

@@ -26,7 +26,7 @@ def one_thread():
 
 @pytest.mark.parametrize("algo, margin", [("maddpg", 20.0), ("masac", 30.0)])
 def test_an_off_policy_baseline_beats_random_by_a_clear_margin(algo, margin, one_thread):
-    # BUDGET_NOTE
+    # 50k world-steps per learner: 15-25 s each on the 2-core CI machine
     tc = TrainConfig(algo=algo, steps=50_000, worlds=32, rollout_steps=25, batch_size=256, warmup_steps=2_000, seed=0)
     learner = make_learner(SMALL, tc)
     while learner.env_steps < tc.steps:

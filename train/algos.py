@@ -7,10 +7,9 @@ checkpoints, evaluation and the benchmark treat them alike.
 
 from __future__ import annotations
 
-import torch
-
 from tirelay.config import RelayConfig
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
+from tirelay.train.nets import copy_members
 
 
 def make_learner(env_config: RelayConfig, tc: TrainConfig):
@@ -45,10 +44,7 @@ def offpolicy_replica_actor(payload: dict, env_config: RelayConfig, tc: TrainCon
     full = offpolicy_actor(tc.seeds, env_config, tc)
     full.load_state_dict(payload["learner"]["actor"])  # RuntimeError on a mismatch; the caller words it
     one = offpolicy_actor(1, env_config, tc)
-    rows = slice(replica * env_config.n_uavs, (replica + 1) * env_config.n_uavs)
-    with torch.no_grad():
-        for p_one, p_full in zip(one.parameters(), full.parameters(), strict=True):
-            p_one.copy_(p_full[rows])
+    copy_members(one, full, slice(replica * env_config.n_uavs, (replica + 1) * env_config.n_uavs))
     if tc.algo == "maddpg":
         from tirelay.train.maddpg import noise_std
 

@@ -8,6 +8,7 @@ import torch
 
 from tirelay.config import RelayConfig
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
+from tirelay.train.runner import set_threads
 
 PRESETS = {
     # the defaults of TrainConfig: 2x64 tanh MLPs, 5 epochs, T=32 x 256 worlds per replica
@@ -32,8 +33,7 @@ def bench_train(env_cfg: RelayConfig, algo: str, seeds: int, preset: str, iterat
     no_warmup = {"warmup_steps": 0} if algo in OFFPOLICY_ALGOS else {}
     fields = {"algo": algo, "seeds": seeds, **no_warmup, **PRESETS[preset], **(extra or {})}
     tc = TrainConfig.from_dict(fields)
-    if tc.threads > 0:  # process-wide; 1 is far faster on a machine shared with other jobs
-        torch.set_num_threads(tc.threads)
+    set_threads(tc.threads)  # process-wide; 1 is far faster on a machine shared with other jobs
     learner = make_learner(env_cfg, tc)
     for _ in range(warmup):
         learner.iterate()

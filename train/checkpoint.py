@@ -16,7 +16,7 @@ import torch
 from tirelay.config import RelayConfig
 from tirelay.io import atomic_write_bytes
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
-from tirelay.train.nets import Actor
+from tirelay.train.nets import Actor, copy_members
 
 FORMAT = "tirelay-train-checkpoint"
 VERSION = 1
@@ -105,12 +105,8 @@ class TrainedPolicy:
         W, N, D = obs.shape
         x = obs.transpose(0, 1)  # (N, W, D): member i (independent) or agent-major rows (shared)
         x = x.reshape(N, W, D) if not self.actor.shared else x.reshape(1, N * W, D)
-        mean = self.actor.mean(x).view(N, W, 3)
-        a = mean
-        if not self.deterministic and hasattr(self.actor, "sample"):  # off-policy actors: their own noise
-            a = self.actor.sample(x, self.gen).view(N, W, 3)
-        elif not self.deterministic:
-            a = mean + self.actor.log_std.view(-1, 1, 3).exp() * torch.randn(mean.shape, generator=self.gen)
+        # every actor kind (MAPPO's Gaussian, MADDPG's, MASAC's) has mean() and sample()
+        a = (self.actor.mean(x) if self.deterministic else self.actor.sample(x, self.gen)).view(N, W, 3)
         low = torch.tensor(env.config.action_low)
         span = torch.tensor(env.config.action_high) - low
         act = low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * span
@@ -138,11 +134,7 @@ def replica_actor(payload: dict, replica: int) -> Actor:
     one = Actor(1, env_cfg.n_uavs, env_cfg.obs_dim, tc.hidden, tc.layers, tc.activation, tc.log_std_init,
                 tc.share_policy)
     k = 1 if tc.share_policy else env_cfg.n_uavs
-    rows = slice(replica * k, (replica + 1) * k)
-    with torch.no_grad():
-        for p_one, p_full in zip(one.parameters(), full.parameters(), strict=True):
-            p_one.copy_(p_full[rows])
-    return one
+    return copy_members(one, full, slice(replica * k, (replica + 1) * k))
 
 
 def load_policy(path: str | Path, replica: int = 0, deterministic: bool = True,

@@ -189,7 +189,7 @@ class TrainConfig:
 
         for f in fields(self):
             v = getattr(self, f.name)
-            want = _FIELD_KIND[f.name]
+            want = FIELD_KINDS[f.name]
             if want is int:
                 need(isinstance(v, int) and not isinstance(v, bool), f"{f.name} must be an integer, got {v!r}")
             elif want is float:
@@ -244,9 +244,9 @@ class TrainConfig:
 
     # --------------------------------------------------------- conversions
     def replace(self, **changes: Any) -> "TrainConfig":
-        unknown = sorted(set(changes) - set(_FIELD_KIND))
+        unknown = sorted(set(changes) - set(FIELD_KINDS))
         if unknown:
-            raise ValueError(f"unknown TrainConfig field(s) {unknown}; known fields: {sorted(_FIELD_KIND)}")
+            raise ValueError(f"unknown TrainConfig field(s) {unknown}; known fields: {sorted(FIELD_KINDS)}")
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
@@ -254,15 +254,15 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
-        unknown = sorted(set(data) - set(_FIELD_KIND))
+        unknown = sorted(set(data) - set(FIELD_KINDS))
         if unknown:
-            raise ValueError(f"unknown TrainConfig field(s) {unknown}; known fields: {sorted(_FIELD_KIND)}")
-        data = {k: float(v) if _FIELD_KIND[k] is float and isinstance(v, int) and not isinstance(v, bool) else v
+            raise ValueError(f"unknown TrainConfig field(s) {unknown}; known fields: {sorted(FIELD_KINDS)}")
+        data = {k: float(v) if FIELD_KINDS[k] is float and isinstance(v, int) and not isinstance(v, bool) else v
                 for k, v in data.items()}
         return cls(**data)
 
 
-_FIELD_KIND = {f.name: {"int": int, "float": float, "bool": bool, "str": str, "float | None": float}[f.type]
+FIELD_KINDS = {f.name: {"int": int, "float": float, "bool": bool, "str": str, "float | None": float}[f.type]
                for f in fields(TrainConfig)}
 
 

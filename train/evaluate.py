@@ -8,32 +8,20 @@ or more); over replicas (`--replica all`) they are Student-t with S - 1 degrees 
 
 from __future__ import annotations
 
-import math
 
 import torch
 
 from tirelay.config import RelayConfig
 from tirelay.rollout import EPISODE_METRICS, EpisodeCollector, EpisodeStats
+from tirelay.train.stats import mean_ci
 
 EVAL_SEED = 1_000_003  # far from training seeds (seed .. seed + S - 1); training refuses nothing, eval checks
 MAX_EVAL_WORLDS = 4096  # worlds per batch; more episodes run in further batches (seed + 1, ...)
 
-# two-sided 95% Student-t quantiles t_{0.975, df}, df = 1..30 (beyond: 1.96)
-_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
-         2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
-         2.045, 2.042)
-
-
-def t975(df: int) -> float:
-    return _T975[df - 1] if 1 <= df <= len(_T975) else 1.96
-
-
 def mean_ci_t(values: list[float]) -> dict[str, float]:
     """Mean and Student-t 95% CI half-width of a few values (e.g. one per seed)."""
-    n = len(values)
-    mean = sum(values) / n
-    std = math.sqrt(sum((v - mean) ** 2 for v in values) / (n - 1)) if n > 1 else 0.0
-    return {"mean": mean, "std": std, "ci95": t975(n - 1) * std / math.sqrt(n) if n > 1 else math.nan, "n": n}
+    c = mean_ci(values)
+    return {"mean": c["mean"], "std": c["std"] if c["n"] > 1 else 0.0, "ci95": c["half"], "n": c["n"]}
 
 
 def evaluate(config: RelayConfig, make_policy, episodes: int, seed: int = EVAL_SEED,

@@ -26,7 +26,7 @@ from tirelay.types import TERM_NAMES
 from tirelay.train.config import TrainConfig
 from tirelay.train.explore import behaviour_log_prob, replace_actions
 from tirelay.train.gae import gae, next_values_for
-from tirelay.train.nets import Actor, Critic, clip_grad_norm_per_member, gaussian_log_prob
+from tirelay.train.nets import Actor, Critic, clip_grad_norm_per_member, gaussian_log_prob, take
 from tirelay.train.valuenorm import ValueNorm
 
 # per-replica metrics of one iteration (metrics.csv columns after the bookkeeping ones)
@@ -34,6 +34,11 @@ EPISODE_COLUMNS = ("episodes", "return_mean", "return_std", *TERM_NAMES, "covera
                    "energy_mah", "nfz_violations", "live_uavs")
 LEARN_COLUMNS = ("eps", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "explained_var",
                  "actor_grad_norm", "critic_grad_norm")
+
+# episode records kept per step (name in Learner.ep, key of env.info)
+EPISODE_INFO = (("return", "episode_return"), ("length", "episode_length"), ("coverage", "episode_coverage"),
+                ("connectivity", "episode_connectivity"), ("energy_mah", "episode_energy_mah"),
+                ("nfz_violations", "episode_nfz_violations"), ("live_uavs", "live_uavs"))
 
 
 class Batch(NamedTuple):
@@ -49,13 +54,6 @@ class Batch(NamedTuple):
     ret: torch.Tensor  # (S*C, B_c) normalised returns
     v_old: torch.Tensor  # (S*C, B_c) normalised rollout-time values
     explained: torch.Tensor  # (S,) explained variance of the rollout-time values
-
-
-def take(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """Rows idx (P, m) of each member of x (P, B, ...) -> (P, m, ...), one index_select."""
-    P, B = x.shape[:2]
-    flat = (idx + torch.arange(P)[:, None] * B).reshape(-1)
-    return x.reshape(P * B, *x.shape[2:]).index_select(0, flat).view(P, idx.shape[1], *x.shape[2:])
 
 
 class Learner:
@@ -96,11 +94,8 @@ class Learner:
         self.state = torch.zeros(S, T + 1, Wr, Ds, **f32)
         self.final_state = torch.zeros(S, T, Wr, Ds, **f32)
         self.reward = torch.zeros(S, T, Wr, **f32)
-        self.done = torch.zeros(S, T, Wr, dtype=torch.bool)
         self.truncated = torch.zeros(S, T, Wr, dtype=torch.bool)
-        self.ep = {k: torch.zeros(S, T, Wr, **f32) for k in
-                   ("return", "length", "coverage", "connectivity", "energy_mah", "nfz_violations", "live_uavs")}
-        self.ep_terms = torch.zeros(S, T, Wr, len(TERM_NAMES), **f32)
+        self._episode_buffers()
         self.eps_t = torch.zeros(T, **f32)
         self.env_act = torch.zeros(S * Wr, N, 3, **f32)
 
@@ -151,22 +146,28 @@ class Learner:
             res = env.step(self.env_act)
             t_env += time.perf_counter() - t1
             self.reward[:, t] = res.reward.view(S, Wr)
-            self.done[:, t] = info["done"].view(S, Wr)
             self.truncated[:, t] = res.truncated.view(S, Wr)
             self.final_state[:, t] = info["final_state"].view(S, Wr, -1)
-            ep = self.ep
-            ep["return"][:, t] = info["episode_return"].view(S, Wr)
-            ep["length"][:, t] = info["episode_length"].view(S, Wr)
-            ep["coverage"][:, t] = info["episode_coverage"].view(S, Wr)
-            ep["connectivity"][:, t] = info["episode_connectivity"].view(S, Wr)
-            ep["energy_mah"][:, t] = info["episode_energy_mah"].view(S, Wr)
-            ep["nfz_violations"][:, t] = info["episode_nfz_violations"].view(S, Wr)
-            ep["live_uavs"][:, t] = info["live_uavs"].view(S, Wr)
-            self.ep_terms[:, t] = info["episode_terms"].view(S, Wr, -1)
+            self._record_episodes(t)
         self.state[:, T].copy_(state_now)
         self.env_steps += T * Wr
         self.timings["env"] += t_env
         self.timings["policy"] += time.perf_counter() - t0 - t_env
+
+    def _episode_buffers(self) -> None:
+        """(S, T, Wr) records of the episodes that finish at each step of an iteration."""
+        S, T, Wr = self.S, self.T, self.Wr
+        self.done = torch.zeros(S, T, Wr, dtype=torch.bool)
+        self.ep = {k: torch.zeros(S, T, Wr, dtype=torch.float32) for k, _ in EPISODE_INFO}
+        self.ep_terms = torch.zeros(S, T, Wr, len(TERM_NAMES), dtype=torch.float32)
+
+    def _record_episodes(self, t: int) -> None:
+        """Step t's finished episodes (env.info after the step) into the episode buffers."""
+        info, S, Wr = self.env.info, self.S, self.Wr
+        self.done[:, t] = info["done"].view(S, Wr)
+        for key, name in EPISODE_INFO:
+            self.ep[key][:, t] = info[name].view(S, Wr)
+        self.ep_terms[:, t] = info["episode_terms"].view(S, Wr, -1)
 
     # ------------------------------------------------------------------- update
     def _values(self, state: torch.Tensor) -> torch.Tensor:
@@ -210,7 +211,7 @@ class Learner:
         weight = (self.logp - self.logb).exp().reshape(Pa, -1) if tc.eps_correction == "mixture" else None
         return Batch(obs=self.obs.view(Pa, -1, self.obs.shape[-1]), act=self.act.view(Pa, -1, 3),
                      logp=self.logp.view(Pa, -1), adv=adv_a, mask=mask, weight=weight,
-                     state=self.state[:, :T].reshape(S, T * Wr, -1),
+                     state=self.state[:, :T].reshape(S, T * Wr, -1).contiguous(),  # one copy, not one per minibatch
                      ret=self.value_norm.normalize(ret.reshape(S * C, -1)),
                      v_old=self.value_norm.normalize(v_old.reshape(S * C, -1)), explained=explained)
 
@@ -245,7 +246,7 @@ class Learner:
             value_loss = torch.max(value_loss, (vo + (v - vo).clamp(-tc.value_clip, tc.value_clip) - R) ** 2)
         value_loss = 0.5 * value_loss.mean(1)
         with torch.no_grad():
-            diag = {"policy_loss": policy_loss, "value_loss": value_loss,
+            diag = {"policy_loss": policy_loss.detach(), "value_loss": value_loss.detach(),
                     "approx_kl": (((ratio - 1) - log_ratio) * m).sum(1) / cnt,
                     "clip_frac": (((ratio - 1).abs() > tc.clip).float() * m).sum(1) / cnt}
         return loss + value_loss.sum(), diag

@@ -8,7 +8,7 @@ import io
 import math
 from pathlib import Path
 
-from tirelay.io import atomic_write_text
+from tirelay.io import atomic_save_png, atomic_write_text
 from tirelay.train.learner import EPISODE_COLUMNS, LEARN_COLUMNS
 from tirelay.train.offpolicy import OFFPOLICY_COLUMNS
 
@@ -109,8 +109,6 @@ def plot_learning_curve(run_dir: Path, title: str = "") -> Path:
         ax.legend(fontsize=8)
     fig.tight_layout()
     out = Path(run_dir) / "learning_curve.png"
-    tmp = out.with_name(".learning_curve.tmp.png")
-    fig.savefig(tmp)
+    atomic_save_png(fig, out)
     plt.close(fig)
-    tmp.replace(out)
     return out

@@ -51,7 +51,6 @@ class MADDPG(OffPolicyLearner):
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=tc.pi_lr, eps=tc.adam_eps)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=tc.q_lr, eps=tc.adam_eps)
-        self.actor.explore_std = noise_std(tc, 0)
         self._eye = torch.eye(N, dtype=torch.bool)
 
     def explore_std(self) -> float:

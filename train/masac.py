@@ -50,7 +50,6 @@ class MASAC(OffPolicyLearner):
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=tc.pi_lr, eps=tc.adam_eps)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=tc.q_lr, eps=tc.adam_eps)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=tc.alpha_lr, eps=tc.adam_eps)
-        self._noise_b = None
 
     def _nets(self) -> dict:
         return {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target,

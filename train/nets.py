@@ -21,6 +21,21 @@ def gaussian_log_prob(actions: torch.Tensor, mean: torch.Tensor, log_std: torch.
     return (-0.5 * z * z - log_std).sum(-1) - 0.5 * actions.shape[-1] * LOG_2PI
 
 
+def take(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """Rows idx (P, m) of each member of x (P, B, ...) -> (P, m, ...), one index_select."""
+    P, B = x.shape[:2]
+    flat = (idx + torch.arange(P)[:, None] * B).reshape(-1)
+    return x.reshape(P * B, *x.shape[2:]).index_select(0, flat).view(P, idx.shape[1], *x.shape[2:])
+
+
+def copy_members(one: nn.Module, full: nn.Module, rows: slice) -> nn.Module:
+    """Fill the one-replica module `one` with population rows `rows` of `full` (same architecture)."""
+    with torch.no_grad():
+        for p_one, p_full in zip(one.parameters(), full.parameters(), strict=True):
+            p_one.copy_(p_full[rows])
+    return one
+
+
 class PopMLP(nn.Module):
     """P MLPs `in -> hidden x layers -> out`. weights[k]: (P, in_k, out_k); biases[k]: (P, 1, out_k)."""
 
@@ -95,6 +110,12 @@ class Actor(nn.Module):
             else:
                 bias = torch.gather(self.agent_bias, 1, agent[..., None].expand(-1, -1, self.agent_bias.shape[2]))
         return self.mlp(obs, bias)
+
+    def sample(self, obs: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
+        """Actions (P, B, 3) drawn from the Gaussian policy with noise from `gen` (stochastic
+        evaluation; shared actors: agent-major rows as in `mean`)."""
+        mean = self.mean(obs)
+        return mean + self.log_std.exp() * torch.randn(mean.shape, generator=gen)
 
     def log_prob(self, actions: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
         """Gaussian log-density of (P, B, 3) actions, summed over the 3 dims -> (P, B)."""

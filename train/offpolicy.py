@@ -24,7 +24,6 @@ import torch
 
 from tirelay.config import RelayConfig
 from tirelay.env import RelayEnv
-from tirelay.types import TERM_NAMES
 from tirelay.train.config import TrainConfig
 from tirelay.train.learner import Learner
 from tirelay.train.replay import ReplayBuffer
@@ -69,7 +68,7 @@ class OffPolicyLearner:
 
     def __init__(self, env_config: RelayConfig, tc: TrainConfig) -> None:
         self.env_config, self.tc = env_config, tc
-        self.S, self.Wr, self.N, self.T = S, Wr, N, T = tc.seeds, tc.worlds, env_config.n_uavs, tc.rollout_steps
+        self.S, self.Wr, self.N, self.T = S, Wr, N, _ = tc.seeds, tc.worlds, env_config.n_uavs, tc.rollout_steps
         self.env = RelayEnv(env_config, S * Wr, seed=tc.seed_list)
         self.D, self.Ds = D, Ds = self.env.obs_dim, self.env.state_dim
         self.gens = [torch.Generator().manual_seed(s) for s in tc.seed_list]
@@ -84,13 +83,9 @@ class OffPolicyLearner:
         self.timings = {"env": 0.0, "policy": 0.0, "update": 0.0}
         self._t, self._t_env = 0, 0.0  # step of the iteration, env seconds in it
 
-        # the last iteration's finished episodes, in MAPPO's layout (S, T, Wr) for episode_metrics
-        f32 = dict(dtype=torch.float32)
-        self.done = torch.zeros(S, T, Wr, dtype=torch.bool)
-        self.ep = {k: torch.zeros(S, T, Wr, **f32) for k in
-                   ("return", "length", "coverage", "connectivity", "energy_mah", "nfz_violations", "live_uavs")}
-        self.ep_terms = torch.zeros(S, T, Wr, len(TERM_NAMES), **f32)
+        self._episode_buffers()  # the last iteration's finished episodes, in MAPPO's layout
         # scratch for one env step
+        f32 = dict(dtype=torch.float32)
         self._obs = torch.zeros(S, Wr, N, D, **f32)
         self._state = torch.zeros(S, Wr, Ds, **f32)
         self._alive = torch.zeros(S, Wr, N, dtype=torch.bool)
@@ -158,7 +153,7 @@ class OffPolicyLearner:
         self.buffer.add(obs=self._obs, state=self._state, action=a, reward=res.reward.view(S, Wr),
                         next_obs=next_obs, next_state=next_state, terminated=res.terminated.view(S, Wr, N),
                         alive=self._alive, truncated=res.truncated.view(S, Wr))
-        self._record_episodes()
+        self._record_episodes(self._t)
         was_learning = self.learning
         self.env_steps += Wr
         if not was_learning:
@@ -167,21 +162,14 @@ class OffPolicyLearner:
         self.learn_steps += 1
         return math.floor(self.learn_steps * self.tc.updates_per_step) - before
 
-    def _record_episodes(self) -> None:
-        info, S, Wr, t = self.env.info, self.S, self.Wr, self._t
-        self.done[:, t] = info["done"].view(S, Wr)
-        for key, name in (("return", "episode_return"), ("length", "episode_length"),
-                          ("coverage", "episode_coverage"), ("connectivity", "episode_connectivity"),
-                          ("energy_mah", "episode_energy_mah"), ("nfz_violations", "episode_nfz_violations"),
-                          ("live_uavs", "live_uavs")):
-            self.ep[key][:, t] = info[name].view(S, Wr)
-        self.ep_terms[:, t] = info["episode_terms"].view(S, Wr, -1)
+    # MAPPO's episode bookkeeping, metrics and schedule, on the same (S, T, Wr) layout
+    _episode_buffers = Learner._episode_buffers
+    _record_episodes = Learner._record_episodes
+    episode_metrics = Learner.episode_metrics
+    _lr_frac = Learner._lr_frac
+    _per_replica = Learner._per_replica
 
     # --------------------------------------------------------------- iterate
-    episode_metrics = Learner.episode_metrics  # the same (S,) episode metrics as MAPPO, from the same layout
-
-    def _lr_frac(self) -> float:
-        return max(0.0, 1.0 - self.iteration / self.tc.iterations) if self.tc.anneal_lr else 1.0
 
     def iterate(self) -> dict[str, torch.Tensor]:
         """T env steps of every world, each followed by its due gradient updates; (S,) metrics."""
@@ -220,10 +208,6 @@ class OffPolicyLearner:
     def _optimizers(self) -> list[tuple[torch.optim.Optimizer, float]]:
         """(optimiser, base learning rate) pairs that anneal_lr scales."""
         raise NotImplementedError
-
-    def _per_replica(self, x: torch.Tensor) -> torch.Tensor:
-        """(S x k,) member values -> (S,) means."""
-        return x.reshape(self.S, -1).mean(1)
 
     # ------------------------------------------------------------ state dict
     def state_dict(self) -> dict:

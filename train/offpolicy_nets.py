@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from tirelay.train.nets import LOG_2PI, PopMLP
+from tirelay.train.nets import PopMLP, gaussian_log_prob
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0  # MASAC's log-std range (CleanRL's), reached smoothly through tanh
 LOG_2 = math.log(2.0)
@@ -99,9 +99,7 @@ class SquashedGaussianActor(_PopActor):
 def squashed_gaussian_log_prob(u: torch.Tensor, mu: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
     """log-density of a = tanh(u), u ~ N(mu, σ²) per dim, summed over the last dim:
     log N(u) - Σ log(1 - tanh(u)²), the correction written stably as 2 (log 2 - u - softplus(-2u))."""
-    z = (u - mu) * torch.exp(-log_std)
-    log_n = (-0.5 * z * z - log_std).sum(-1) - 0.5 * u.shape[-1] * LOG_2PI
-    return log_n - (2.0 * (LOG_2 - u - F.softplus(-2.0 * u))).sum(-1)
+    return gaussian_log_prob(u, mu, log_std) - (2.0 * (LOG_2 - u - F.softplus(-2.0 * u))).sum(-1)
 
 
 class QCritic(nn.Module):

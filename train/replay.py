@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import torch
 
+from tirelay.train.nets import take
+
 FIELDS = ("obs", "state", "action", "reward", "next_obs", "next_state", "terminated", "alive", "truncated")
 
 
@@ -34,7 +36,7 @@ class ReplayBuffer:
         if capacity < worlds:
             raise ValueError(f"buffer_size={capacity} is smaller than one env step of a replica's {worlds} "
                              "worlds; use buffer_size >= worlds")
-        self.S, self.C, self.Wr, self.N = S, C, Wr, N = seeds, capacity, worlds, n_agents
+        self.S, self.C, self.Wr, self.N = S, C, _, N = seeds, capacity, worlds, n_agents
         f32 = dict(dtype=torch.float32)
         self.data = {
             "obs": torch.zeros(S, C, N, obs_dim, **f32),
@@ -49,7 +51,6 @@ class ReplayBuffer:
         }
         self.pos = 0  # next slot to write (the same in every ring)
         self.size = 0  # written slots per ring, at most C
-        self._offsets = (torch.arange(S) * C)[:, None]  # ring s starts at flat row s * C
 
     def add(self, **batch: torch.Tensor) -> None:
         """Write one env step: each field shaped (S, Wr, ...) as in the class docstring (copied)."""
@@ -57,9 +58,14 @@ class ReplayBuffer:
         unknown = sorted(set(batch) - set(FIELDS))
         if missing or unknown:
             raise ValueError(f"ReplayBuffer.add needs exactly {FIELDS}; missing {missing}, unknown {unknown}")
-        slots = (torch.arange(self.Wr) + self.pos) % self.C
+        pos, Wr, C = self.pos, self.Wr, self.C
+        head = min(Wr, C - pos)  # slots before the ring wraps
         for k, v in batch.items():
-            self.data[k].index_copy_(1, slots, v.reshape(self.data[k][:, :self.Wr].shape))
+            dst = self.data[k]
+            v = v.reshape(dst.shape[0], Wr, *dst.shape[2:])
+            dst[:, pos:pos + head].copy_(v[:, :head])
+            if head < Wr:
+                dst[:, :Wr - head].copy_(v[:, head:])
         self.pos = (self.pos + self.Wr) % self.C
         self.size = min(self.size + self.Wr, self.C)
 
@@ -71,10 +77,7 @@ class ReplayBuffer:
 
     def gather(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
         """The transitions at (S, B) slot indices: each field (S, B, ...)."""
-        flat = (idx + self._offsets).reshape(-1)
-        S, B = idx.shape
-        return {k: v.reshape(S * self.C, *v.shape[2:]).index_select(0, flat).view(S, B, *v.shape[2:])
-                for k, v in self.data.items()}
+        return {k: take(v, idx) for k, v in self.data.items()}
 
     def sample(self, batch_size: int, gens: list[torch.Generator]) -> dict[str, torch.Tensor]:
         """B uniform transitions per replica: each field (S, B, ...)."""

@@ -82,9 +82,6 @@ def average_table(data: SweepData) -> tuple[str, str]:
     for setting, runs in data.settings():
         base = baseline_of(runs)
         for r in runs:
-            if r.plan.unavailable:
-                rows.append([_setting_name(setting), r.label, f"`{r.name}`", 0, r.plan.unavailable, "", "", "", ""])
-                continue
             if not r.finished:
                 rows.append([_setting_name(setting), r.label, f"`{r.name}`", 0, "not finished", "", "", "", ""])
                 continue
@@ -159,8 +156,7 @@ def generalisation_section(data: SweepData, key: str) -> str:
     def title(r) -> str:
         return r.label + (f" [{_setting_name(tuple(r.plan.setting.items()))}]" if r.plan.setting else "")
 
-    curves = {r.name: [(s["overrides"][key], mean_ci(r.eval_values("return", i)))
-                       for i, s in enumerate(r.eval_settings()) if list(s["overrides"]) == [key]] for r in runs}
+    curves = {r.name: r.eval_curve(key) for r in runs}
     rows = [[v] + [_pm(curves[r.name][j][1]) for r in runs] for j, v in enumerate(values)]
     out = [f"Final policies (trained at {key} = {runs[0].plan.env.get(key) if runs else '?'}) evaluated at each "
            f"{key}: average reward ± 95% CI over seeds.", "", md_table([key] + [title(r) for r in runs], rows)]
@@ -216,7 +212,7 @@ def sweep_section(data: SweepData, out: Path) -> str:
     prefix = data.path.name
     n_done = sum(r.finished for r in data.runs)
     eval_ = plan.evaluate
-    seeds = sorted({r.plan.train.get("seeds") for r in data.runs if not r.plan.unavailable} - {None})
+    seeds = sorted({r.plan.train.get("seeds") for r in data.runs} - {None})
     parts = [f"## Sweep `{plan.name}` ({plan.budget} budget) — {data.path}", ""]
     if plan.description:
         parts += [plan.description, ""]
@@ -227,9 +223,6 @@ def sweep_section(data: SweepData, out: Path) -> str:
               f"{'deterministic' if eval_['deterministic'] else 'sampled'} actions"
               + (f"; also at {', '.join(f'{k} = {v}' for k, v in eval_['at'].items())}" if eval_["at"] else ""),
               ""]
-    for r in data.runs:
-        if r.plan.unavailable:
-            parts.append(f"- `{r.name}`: {r.plan.unavailable}")
     figs = []
     for what, fn, args in (("learning curves", plots.learning_curves, ()),
                            ("reward terms", plots.reward_terms, ()),

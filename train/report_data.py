@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tirelay.train.stats import smooth
+from tirelay.train.stats import mean_ci, smooth
 from tirelay.train.sweep import RunPlan, SweepPlan
 from tirelay.train.sweep_exec import load_plan, read_result
 from tirelay.types import TERM_NAMES
@@ -65,6 +65,11 @@ class RunData:
 
     def eval_settings(self) -> list[dict]:
         return self.result["evaluation"]["settings"] if self.finished else []
+
+    def eval_curve(self, key: str) -> list[tuple[float, dict[str, float]]]:
+        """(value, mean_ci of the per-seed returns) for each [evaluate.at] setting of env field `key`."""
+        return [(s["overrides"][key], mean_ci(self.eval_values("return", i)))
+                for i, s in enumerate(self.eval_settings()) if list(s["overrides"]) == [key]]
 
     def train_values(self) -> list[float]:
         """Per-seed mean of the last LAST_FRACTION (at least one) of its training-return points."""

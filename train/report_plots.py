@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from tirelay.io import atomic_save_png
 from tirelay.train.report_data import SweepData, aligned
 from tirelay.train.stats import decay_onset, mean_ci, t_quantile
 from tirelay.train.sweep import format_value, pretty
@@ -24,11 +25,8 @@ def _plt():
 
 
 def _save(fig, path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp)
+    atomic_save_png(fig, path)
     _plt().close(fig)
-    tmp.replace(path)
     return path
 
 
@@ -145,14 +143,9 @@ def eval_generalisation(data: SweepData, key: str, path: Path) -> Path | None:
 
 
 def _eval_curve(run, key: str):
-    xs, ms, hs = [], [], []
-    for i, s in enumerate(run.eval_settings()):
-        if list(s["overrides"]) == [key]:
-            c = mean_ci(run.eval_values("return", i))
-            xs.append(s["overrides"][key])
-            ms.append(c["mean"])
-            hs.append(0.0 if math.isnan(c["half"]) else c["half"])
-    return xs, ms, np.array(hs)
+    curve = run.eval_curve(key)
+    hs = [0.0 if math.isnan(c["half"]) else c["half"] for _, c in curve]
+    return [x for x, _ in curve], [c["mean"] for _, c in curve], np.array(hs)
 
 
 def trained_over(data: SweepData, key: str, path: Path) -> Path | None:

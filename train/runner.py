@@ -82,6 +82,7 @@ def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConf
                dynamic_ncols=True, disable=not progress, desc=f"{tc.algo} x{tc.seeds}",
                mininterval=0.5 if sys.stderr.isatty() else 30.0)  # a log file gets a line per 30 s
     done_here = 0
+    saved_at = None  # iteration of the last checkpoint written by this call
     last_return = math.nan
     try:
         while learner.env_steps < tc.steps:
@@ -99,12 +100,14 @@ def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConf
             bar.set_postfix(sps=f"{sps:,.0f}", ret=f"{last_return:.1f}", eps=f"{metrics['eps'][0]:.3f}")
             if learner.iteration % tc.checkpoint_every == 0:
                 save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
+                saved_at = learner.iteration
             done_here += 1
             if stop_after is not None and done_here >= stop_after:
                 return learner
     finally:
         bar.close()
         log.close()
-    save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
+    if saved_at != learner.iteration:  # the final one, unless the last iteration just wrote it
+        save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
     plot_learning_curve(run_dir, title=f"{tc.algo} ({tc.seeds} seed{'s' if tc.seeds > 1 else ''})")
     return learner

@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from tirelay.config import RelayConfig
-from tirelay.train.config import ALGOS, TrainConfig
+from tirelay.train.config import FIELD_KINDS, TrainConfig
 from tirelay.train.evaluate import EVAL_SEED
 
 if sys.version_info >= (3, 11):
@@ -37,8 +37,6 @@ else:  # pragma: no cover
 
 ENV_FIELDS = tuple(f.name for f in fields(RelayConfig))
 TRAIN_FIELDS = tuple(f.name for f in fields(TrainConfig))
-# Algorithms the paper compares; those not in ALGOS yet are planned as "unavailable".
-PAPER_ALGOS = ("mixgreedy", "mappo", "masac", "maddpg")
 # Bare names that resolve to another bundled sweep (the figure is drawn from its runs).
 ALIASES = {"fig4": "fig3", "fig8": "fig6"}
 RESERVED_NAMES = ("plans", "logs", "report")
@@ -66,9 +64,8 @@ class RunPlan:
     name: str
     label: str
     params: dict[str, Any]  # the swept values, in name order
-    env: dict[str, Any]  # RelayConfig.to_dict() (raw overrides when unavailable)
-    train: dict[str, Any]  # TrainConfig.to_dict() (raw values when unavailable)
-    unavailable: str = ""  # why this run cannot be trained here ("" = it can)
+    env: dict[str, Any]  # RelayConfig.to_dict()
+    train: dict[str, Any]  # TrainConfig.to_dict()
 
     @property
     def method(self) -> dict[str, Any]:
@@ -85,11 +82,11 @@ class RunPlan:
 
     def to_dict(self) -> dict[str, Any]:
         return {"name": self.name, "label": self.label, "params": self.params, "env": self.env,
-                "train": self.train, "unavailable": self.unavailable}
+                "train": self.train}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "RunPlan":
-        return cls(d["name"], d["label"], d["params"], d["env"], d["train"], d.get("unavailable", ""))
+        return cls(d["name"], d["label"], d["params"], d["env"], d["train"])
 
 
 @dataclass
@@ -165,8 +162,6 @@ def _check_type(where: str, key: str, value: Any, want: type) -> None:
 
 
 _PARAMS = ENV_FIELDS + TRAIN_FIELDS
-_TRAIN_TYPES = {f.name: {"int": int, "float": float, "bool": bool, "str": str, "float | None": float}[f.type]
-                for f in fields(TrainConfig)}
 
 
 def _check_keys(where: str, table: dict, allowed: dict[str, type], fields_too: tuple[str, ...] = (),
@@ -183,8 +178,8 @@ def _check_keys(where: str, table: dict, allowed: dict[str, type], fields_too: t
 def _check_train_types(where: str, table: dict) -> None:
     """TrainConfig fields of a table have the field's type (checked here so the error names the table)."""
     for key, value in table.items():
-        if key in _TRAIN_TYPES and not (key == "eps" and value is None):
-            _check_type(where, key, value, _TRAIN_TYPES[key])
+        if key in FIELD_KINDS and not (key == "eps" and value is None):
+            _check_type(where, key, value, FIELD_KINDS[key])
 
 
 def _check_param(where: str, key: str) -> None:
@@ -279,7 +274,7 @@ def pretty(params: dict[str, Any]) -> str:
 
 # ------------------------------------------------------------------ planning
 def plan_sweep(path: str | Path, budget: str | None = None) -> SweepPlan:
-    """Read and validate a sweep file; every run resolved (or marked unavailable)."""
+    """Read and validate a sweep file; every run resolved."""
     path = Path(path)
     data = load_sweep_file(path)
     meta = data.get("sweep", {})
@@ -375,18 +370,11 @@ def _resolve_run(path: Path, where: str, name: str, label: str, params: dict, en
                  train_base: dict, budget: dict, evaluate: dict) -> RunPlan:
     env_d = {**env_base, **{k: v for k, v in params.items() if k in ENV_FIELDS}}
     train_d = {**train_base, **budget, **{k: v for k, v in params.items() if k in TRAIN_FIELDS}}
-    algo = train_d.get("algo", TrainConfig.algo)
     where = f"{path} run {name!r} ({where})"
     try:
         env = RelayConfig.from_dict(env_d)
     except ValueError as e:
         raise SweepError(f"{where}: {e}") from None
-    if algo not in ALGOS:
-        if algo not in PAPER_ALGOS:
-            raise SweepError(f"{where}: algo must be one of {PAPER_ALGOS} (trainable here: {ALGOS}), "
-                             f"got {algo!r}")
-        why = (f"unavailable: TrainConfig does not accept algo {algo!r} yet (it accepts {', '.join(ALGOS)})")
-        return RunPlan(name, label, params, env.to_dict(), train_d, why)
     try:
         tc = TrainConfig.from_dict(train_d)
     except (TypeError, ValueError) as e:

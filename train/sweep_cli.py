@@ -83,7 +83,7 @@ def _cmd_sweep(args) -> int:
         st = states[run.name]
         est = ex.estimate_seconds(plan, run) if st in ("new", "resume") else 0.0
         total += est
-        rows.append([run.name, st if st != "unavailable" else run.unavailable,
+        rows.append([run.name, st,
                      run.train.get("seeds", "?"), f"{run.train.get('steps', 0):,}", f"{est / 60:.1f}" if est else "-"])
     print(f"sweep {plan.name}, budget {plan.budget}: {len(plan.runs)} runs in {out}/"
           + (f" ({plan.budget_description})" if plan.budget_description else ""))
@@ -106,11 +106,8 @@ def _cmd_sweep(args) -> int:
         return 130
     failed = sorted(n for n, rc in codes.items() if rc != 0)
     finished = [r.name for r in plan.runs if ex.run_state(out, r) == "finished"]
-    unavailable = [r for r in plan.runs if r.unavailable]
     print(f"\n{len(finished)}/{len(plan.runs)} runs finished in {out}/"
           + (f"; {len(failed)} failed: {', '.join(failed)} (see {out}/logs/)" if failed else ""))
-    for r in unavailable:
-        print(f"  {r.name}: {r.unavailable}")
     print(f"report: tirelay report {out}")
     return 1 if failed else 0
 

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from tirelay.io import atomic_write_json, atomic_write_text
+from tirelay.train.config import OFFPOLICY_ALGOS
 from tirelay.train.sweep import RunPlan, SweepError, SweepPlan
 
 PLAN_NAME = "sweep.json"
@@ -71,10 +72,8 @@ def read_result(run_dir: Path) -> dict | None:
 
 
 def run_state(sweep_dir: Path, run: RunPlan) -> str:
-    """'unavailable', 'finished', 'resume' (a checkpoint exists), or 'new'."""
+    """'finished', 'resume' (a checkpoint exists), or 'new'."""
     d = Path(sweep_dir) / run.name
-    if run.unavailable:
-        return "unavailable"
     if read_result(d) is not None:
         return "finished"
     if (d / "checkpoint.pt").exists():
@@ -85,7 +84,7 @@ def run_state(sweep_dir: Path, run: RunPlan) -> str:
 def check_run_folder(sweep_dir: Path, run: RunPlan) -> None:
     """A run folder left by an earlier sweep must hold the run this plan describes."""
     cfg = Path(sweep_dir) / run.name / "config.toml"
-    if run.unavailable or not cfg.exists():
+    if not cfg.exists():
         return
     from tirelay.train.config import TrainConfig, read_run_config
 
@@ -102,12 +101,11 @@ def check_run_folder(sweep_dir: Path, run: RunPlan) -> None:
 
 
 def prepare_sweep_dir(sweep_dir: Path, plan: SweepPlan) -> list[str]:
-    """Write sweep.json and plans/*.toml; check existing run folders. Returns notes to print."""
+    """Write sweep.json and plans/*.toml (the caller has checked existing run folders with
+    `check_run_folder`). Returns notes to print."""
     from tirelay.train.config import run_config_toml
 
     sweep_dir = Path(sweep_dir)
-    for run in plan.runs:
-        check_run_folder(sweep_dir, run)
     notes = []
     old = sweep_dir / PLAN_NAME
     if old.exists():
@@ -120,9 +118,8 @@ def prepare_sweep_dir(sweep_dir: Path, plan: SweepPlan) -> list[str]:
             notes.append(f"runs of the previous plan no longer planned (left in place, not reported): {gone}")
     atomic_write_json(sweep_dir / PLAN_NAME, plan.to_dict())
     for run in plan.runs:
-        if not run.unavailable:
-            env, tc = run.configs()
-            atomic_write_text(sweep_dir / "plans" / f"{run.name}.toml", run_config_toml(env, tc))
+        env, tc = run.configs()
+        atomic_write_text(sweep_dir / "plans" / f"{run.name}.toml", run_config_toml(env, tc))
     (sweep_dir / "logs").mkdir(exist_ok=True)
     return notes
 
@@ -158,9 +155,6 @@ def worker(sweep_dir: str | Path, name: str) -> int:
     sweep_dir = Path(sweep_dir)
     plan = load_plan(sweep_dir)
     run = plan.run(name)
-    if run.unavailable:
-        print(f"run {name}: {run.unavailable}")
-        return 3
     run_dir = sweep_dir / name
     with run_lock(sweep_dir, name):
         if read_result(run_dir) is not None:
@@ -322,7 +316,7 @@ def _say_done(say, sweep_dir: Path, name: str, rc: int, wall: float) -> None:
 def estimate_seconds(plan: SweepPlan, run: RunPlan) -> float:
     """Rough wall seconds of one run on the development machine (see the constants above)."""
     tc, env = run.train, run.env
-    rate = OFFPOLICY_WORLD_STEPS_PER_S if tc.get("algo") in ("masac", "maddpg") else TRAIN_WORLD_STEPS_PER_S
+    rate = OFFPOLICY_WORLD_STEPS_PER_S if tc.get("algo") in OFFPOLICY_ALGOS else TRAIN_WORLD_STEPS_PER_S
     train = tc["seeds"] * tc["steps"] * (1 + env["n_uavs"]) / 4 / rate
     settings = 1 + sum(len(v) for v in plan.evaluate["at"].values())
     ev = tc["seeds"] * settings * plan.evaluate["episodes"] * env["max_steps"] / EVAL_WORLD_STEPS_PER_S
