@@ -150,7 +150,7 @@ class TrainConfig:
     threads: int = 1
     """torch intra-op threads (0 = torch's default, one per core). 1 by default: with more, torch's
     OpenMP workers spin between ops and compete with the simulator's threads and other jobs
-    (7-30x slower measured on a shared 2-core machine)."""
+    (5.6-8.7x slower measured on a shared 2-core machine, docs/training.md)."""
 
     def __post_init__(self) -> None:
         eps = self.eps if self.eps is not None else (PAPER_EPS if self.algo == "mixgreedy" else 0.0)
