@@ -16,6 +16,7 @@ import torch
 from tirelay.config import RelayConfig
 from tirelay.io import atomic_write_bytes
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
+from tirelay.train.models import make_actor
 from tirelay.train.nets import Actor, copy_members
 
 FORMAT = "tirelay-train-checkpoint"
@@ -93,10 +94,16 @@ class TrainedPolicy:
 
     def _check(self, env) -> None:
         c = env.config
+        if hasattr(self.actor, "for_env"):  # a set actor runs at any size: read this env's layout
+            if (c.n_uavs, c.obs_dim) != (self.actor.n_agents, self.actor.obs_dim):
+                self.actor.for_env(c)
+            return
         if c.n_uavs != self.actor.n_agents or c.obs_dim != self.actor.obs_dim:
             raise ValueError(f"policy was trained for n_uavs={self.actor.n_agents}, obs_dim={self.actor.obs_dim} "
                              f"(n_ground={self.config.n_ground}, obs_nfz={self.config.obs_nfz}); env has "
-                             f"n_uavs={c.n_uavs}, obs_dim={c.obs_dim} (n_ground={c.n_ground}, obs_nfz={c.obs_nfz})")
+                             f"n_uavs={c.n_uavs}, obs_dim={c.obs_dim} (n_ground={c.n_ground}, obs_nfz={c.obs_nfz}). "
+                             "A fixed-size (mlp) policy runs only at its training sizes; train with --encoder set "
+                             "for one that runs at any n_uavs and n_ground")
 
     @torch.no_grad()
     def __call__(self, env) -> torch.Tensor:
@@ -125,14 +132,12 @@ def replica_actor(payload: dict, replica: int) -> Actor:
             return offpolicy_replica_actor(payload, env_cfg, tc, replica)
         except RuntimeError as e:
             raise CheckpointError(f"checkpoint actor does not match its config: {str(e).splitlines()[0]}") from None
-    full = Actor(tc.seeds, env_cfg.n_uavs, env_cfg.obs_dim, tc.hidden, tc.layers, tc.activation,
-                 tc.log_std_init, tc.share_policy)
+    full = make_actor(tc.seeds, env_cfg, tc)
     try:
         full.load_state_dict(payload["learner"]["actor"])
     except RuntimeError as e:
         raise CheckpointError(f"checkpoint actor does not match its config: {str(e).splitlines()[0]}") from None
-    one = Actor(1, env_cfg.n_uavs, env_cfg.obs_dim, tc.hidden, tc.layers, tc.activation, tc.log_std_init,
-                tc.share_policy)
+    one = make_actor(1, env_cfg, tc)
     k = 1 if tc.share_policy else env_cfg.n_uavs
     return copy_members(one, full, slice(replica * k, (replica + 1) * k))
 

@@ -8,7 +8,7 @@ import math
 from dataclasses import fields
 from pathlib import Path
 
-from tirelay.train.config import ACTIVATIONS, ALGOS, EPS_CORRECTIONS, TrainConfig, field_docs, read_run_config
+from tirelay.train.config import ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, TrainConfig, field_docs, read_run_config
 
 TRAIN_EPILOG = """\
 examples:
@@ -23,7 +23,7 @@ Every flag sets the TrainConfig field of the same name (underscores for dashes);
 flags override it. The run folder's config.toml is the resolved config of both.
 """
 
-_CHOICES = {"algo": ALGOS, "eps_correction": EPS_CORRECTIONS, "activation": ACTIVATIONS}
+_CHOICES = {"algo": ALGOS, "eps_correction": EPS_CORRECTIONS, "activation": ACTIVATIONS, "features": FEATURES, "encoder": ENCODERS}
 
 
 def _int_arg(text: str) -> int:

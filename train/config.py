@@ -29,6 +29,8 @@ OFFPOLICY_ALGOS = ("masac", "maddpg")  # replay-buffer baselines (train/offpolic
 ALGOS = ("mixgreedy", "mappo", *OFFPOLICY_ALGOS)
 EPS_CORRECTIONS = ("none", "mixture", "drop")
 ACTIVATIONS = ("tanh", "relu")
+FEATURES = ("raw", "rich")  # tirelay.train.features
+ENCODERS = ("mlp", "set")  # tirelay.train.nets, tirelay.train.setnets
 PAPER_EPS = 0.97  # the paper's best initial ε (§5, Fig. 10)
 
 
@@ -78,6 +80,10 @@ class TrainConfig:
     """Gradient-norm clip, per network of each replica and agent (MAPPO's max_grad_norm)."""
     norm_adv: bool = True
     """Normalise advantages per replica and agent over the live samples of an iteration."""
+    shaping: float = 0.0
+    """Potential-based reward shaping for the learner only (metrics and evaluation use the env's reward):
+    adds shaping x (γ Φ(s') - Φ(s)), Φ = R_dist's formula without its clip, so moving toward the GPs pays
+    even where R_dist is flat at 0; it leaves the optimal policy unchanged (Ng et al. 1999)."""
     value_norm: bool = True
     """Learn values of returns normalised by a running mean/std (MAPPO's ValueNorm)."""
     value_norm_beta: float = 0.99999
@@ -92,6 +98,14 @@ class TrainConfig:
     """Hidden activation: 'tanh' or 'relu'."""
     log_std_init: float = -0.5
     """Initial log standard deviation of the Gaussian actors, in the normalised action space [-1, 1]^3."""
+    encoder: str = "mlp"
+    """Network over the inputs: 'mlp' (fixed-size flat input) or 'set' (permutation-invariant: per-entity
+    embeddings of GPs, other UAVs and zones, mean+max pooled; one actor shared by all UAVs, no agent id,
+    so a trained policy runs at any n_uavs, n_ground; docs/training.md)."""
+    features: str | None = None
+    """What the networks read: 'raw' (the flat observation and state) or 'rich' (the same as entities plus
+    distances, nearest-UAV flags, link-budget powers and zone edge distances, derived in torch from the
+    documented layout). Default: 'raw' for the mlp encoder, 'rich' for set (which needs it)."""
     share_policy: bool = False
     """One actor for all UAVs with a one-hot agent id (default: an independent actor per UAV, as the paper)."""
     critic_per_agent: bool = False
@@ -145,6 +159,11 @@ class TrainConfig:
     # --- bookkeeping ---
     checkpoint_every: int = 20
     """Iterations between checkpoints (one is also written at the end)."""
+    eval_every: int = 20
+    """Iterations between deterministic evaluations on fixed fresh worlds (eval_return etc. in metrics.csv
+    and learning_curve.png; one also after the last iteration); 0 turns them off."""
+    eval_worlds: int = 64
+    """Worlds (one episode each) per replica in each evaluation of eval_every."""
     tensorboard: bool = False
     """Also write TensorBoard events (needs the tensorboard package)."""
     threads: int = 1
@@ -155,6 +174,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         eps = self.eps if self.eps is not None else (PAPER_EPS if self.algo == "mixgreedy" else 0.0)
         object.__setattr__(self, "eps", float(eps))
+        if self.features is None:
+            object.__setattr__(self, "features", "rich" if self.encoder == "set" else "raw")
+        if self.encoder == "set":  # the set actor is one network for every UAV
+            object.__setattr__(self, "share_policy", True)
         if self.eps_decay_every == 0 and isinstance(self.steps, int) and isinstance(self.eps_decays, int) \
                 and self.steps > 0 and self.eps_decays > 0:
             object.__setattr__(self, "eps_decay_every", max(1, self.steps // self.eps_decays))
@@ -221,18 +244,27 @@ class TrainConfig:
         need(0.0 <= self.noise_decay <= 1.0, f"noise_decay must be in [0, 1], got {self.noise_decay}")
         need(self.eps_correction in EPS_CORRECTIONS,
              f"eps_correction must be one of {EPS_CORRECTIONS}, got {self.eps_correction!r}")
+        need(self.features in FEATURES, f"features must be one of {FEATURES}, got {self.features!r}")
+        need(self.encoder in ENCODERS, f"encoder must be one of {ENCODERS}, got {self.encoder!r}")
+        need(self.encoder != "set" or self.features == "rich",
+             f"the set encoder reads entity features: features must be 'rich', got {self.features!r}")
+        if self.algo in OFFPOLICY_ALGOS:
+            need(self.encoder == "mlp" and self.features == "raw",
+                 f"{self.algo} uses the mlp encoder on raw inputs; encoder/features apply to mixgreedy and mappo")
         need(self.activation in ACTIVATIONS, f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
         for name in ("steps", "worlds", "seeds", "rollout_steps", "epochs", "minibatches", "hidden", "layers",
                      "checkpoint_every", "eps_decays", "eps_decay_every"):
             need(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
         need(self.seed >= 0, f"seed must be >= 0, got {self.seed}")
+        need(self.eval_every >= 0, f"eval_every must be >= 0 (0 = off), got {self.eval_every}")
+        need(self.eval_worlds >= 1, f"eval_worlds must be >= 1, got {self.eval_worlds}")
         need(self.threads >= 0, f"threads must be >= 0 (0 = torch's default), got {self.threads}")
         need(self.rollout_steps * self.worlds >= self.minibatches,
              f"minibatches={self.minibatches} exceeds the {self.rollout_steps * self.worlds} world-steps "
              "of an iteration")
         for name in ("lr", "critic_lr", "adam_eps", "max_grad_norm"):
             need(getattr(self, name) > 0, f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("clip", "value_clip", "ent_coef"):
+        for name in ("clip", "value_clip", "ent_coef", "shaping"):
             need(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
         for name in ("gamma", "gae_lambda", "eps", "eps_decay", "eps_min"):
             need(0.0 <= getattr(self, name) <= 1.0, f"{name} must be in [0, 1], got {getattr(self, name)}")
@@ -262,7 +294,8 @@ class TrainConfig:
         return cls(**data)
 
 
-FIELD_KINDS = {f.name: {"int": int, "float": float, "bool": bool, "str": str, "float | None": float}[f.type]
+FIELD_KINDS = {f.name: {"int": int, "float": float, "bool": bool, "str": str, "float | None": float,
+                                "str | None": str}[f.type]
                for f in fields(TrainConfig)}
 
 

@@ -25,8 +25,10 @@ from tirelay.env import RelayEnv
 from tirelay.types import TERM_NAMES
 from tirelay.train.config import TrainConfig
 from tirelay.train.explore import behaviour_log_prob, replace_actions
+from tirelay.train.features import distance_potential
 from tirelay.train.gae import gae, next_values_for
-from tirelay.train.nets import Actor, Critic, clip_grad_norm_per_member, gaussian_log_prob, take
+from tirelay.train.models import make_actor, make_critic
+from tirelay.train.nets import clip_grad_norm_per_member, gaussian_log_prob, take
 from tirelay.train.valuenorm import ValueNorm
 
 # per-replica metrics of one iteration (metrics.csv columns after the bookkeeping ones)
@@ -66,8 +68,8 @@ class Learner:
         D, Ds = self.env.obs_dim, self.env.state_dim
         self.C = N if tc.critic_per_agent else 1  # critics per replica
         self.gens = [torch.Generator().manual_seed(s) for s in tc.seed_list]
-        self.actor = Actor(S, N, D, tc.hidden, tc.layers, tc.activation, tc.log_std_init, tc.share_policy)
-        self.critic = Critic(S, self.C, Ds, tc.hidden, tc.layers, tc.activation)
+        self.actor = make_actor(S, env_config, tc)
+        self.critic = make_critic(S, self.C, env_config, tc)
         for s, g in enumerate(self.gens):  # each replica's parameters come from its own stream
             self.actor.init_replica(s, g)
             self.critic.init_replica(s, g)
@@ -183,6 +185,20 @@ class Learner:
     def _lr_frac(self) -> float:
         return max(0.0, 1.0 - self.iteration / self.tc.iterations) if self.tc.anneal_lr else 1.0
 
+    def _shaped_reward(self) -> torch.Tensor:
+        """(S, T, Wr) rewards the critic and the advantages see: the env's, plus the potential-based
+        term shaping x (γ Φ(s') - Φ(s)) of `distance_potential` (Ng et al. 1999: it leaves the optimal
+        policy unchanged). s' is the final state where an episode ended, Φ = 0 after termination."""
+        tc = self.tc
+        if tc.shaping == 0.0:
+            return self.reward
+        T = self.T
+        phi = distance_potential(self.state, self.env_config)  # (S, T+1, Wr)
+        ended = self.done & ~self.truncated
+        nxt = next_values_for(phi[:, :T], phi[:, T], distance_potential(self.final_state, self.env_config),
+                              self.truncated, ended)
+        return self.reward + tc.shaping * (tc.gamma * nxt - phi[:, :T])
+
     def _training_batch(self) -> "Batch":
         """Values, GAE, ValueNorm and advantage normalisation: the data the PPO epochs read."""
         tc, S, N, T, Wr, C = self.tc, self.S, self.N, self.T, self.Wr, self.C
@@ -193,7 +209,7 @@ class Learner:
             final_values[:, :, ts] = self._values(self.final_state[:, ts])
         trunc, done = self.truncated[:, None], self.done[:, None]
         nxt = next_values_for(values[:, :, :T], values[:, :, T], final_values, trunc, done & ~trunc)
-        adv, ret = gae(self.reward[:, None], values[:, :, :T], nxt, done, tc.gamma, tc.gae_lambda)
+        adv, ret = gae(self._shaped_reward()[:, None], values[:, :, :T], nxt, done, tc.gamma, tc.gae_lambda)
         v_old = values[:, :, :T]
         explained = 1 - (ret - v_old).flatten(1).var(1) / ret.flatten(1).var(1).clamp_min(1e-8)
         self.value_norm.update(ret.reshape(S * C, -1))

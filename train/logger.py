@@ -9,10 +9,11 @@ import math
 from pathlib import Path
 
 from tirelay.io import atomic_save_png, atomic_write_text
+from tirelay.train.eval_curve import CURVE_COLUMNS
 from tirelay.train.learner import EPISODE_COLUMNS, LEARN_COLUMNS
 from tirelay.train.offpolicy import OFFPOLICY_COLUMNS
 
-METRIC_COLUMNS = (*EPISODE_COLUMNS, *LEARN_COLUMNS, *OFFPOLICY_COLUMNS)  # empty where an algo has no such number
+METRIC_COLUMNS = (*EPISODE_COLUMNS, *LEARN_COLUMNS, *OFFPOLICY_COLUMNS, *CURVE_COLUMNS)  # empty where an algo has no such number
 COLUMNS = ("iteration", "seed", "env_steps", "wall_s", "sps", *METRIC_COLUMNS)
 
 
@@ -80,32 +81,69 @@ def read_metrics(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+def _cohort_steps(run_dir: Path) -> int:
+    """World-steps per replica in which every world finishes at least one episode (max_steps x worlds),
+    from the run's config.toml; 0 if it cannot be read."""
+    try:
+        from tirelay.train.config import read_run_config
+
+        env, train = read_run_config(run_dir / "config.toml")
+        return env.max_steps * int(train.get("worlds", 0))
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0
+
+
+def training_curve(rows: list[dict[str, str]], window: int) -> dict[int, dict[int, float]]:
+    """{seed: {env_steps: return}}: the training return as the episode-weighted mean over windows of
+    `window` world-steps. All worlds start together, so an iteration holds either a whole cohort of
+    episodes or a handful that ended early (every UAV's battery empty) with low returns; a point per
+    iteration would plot those handfuls as dips that are no change of the policy."""
+    acc: dict[int, dict[int, list[float]]] = {}
+    for r in rows:
+        if not r.get("return_mean") or not r.get("episodes"):
+            continue
+        steps, n = int(r["env_steps"]), float(r["episodes"])
+        b = (steps - 1) // window if window > 0 else steps
+        cell = acc.setdefault(int(r["seed"]), {}).setdefault(b, [0.0, 0.0, 0])
+        cell[0] += float(r["return_mean"]) * n
+        cell[1] += n
+        cell[2] = max(cell[2], steps)
+    return {seed: {c[2]: c[0] / c[1] for c in bins.values() if c[1] > 0} for seed, bins in acc.items()}
+
+
 def plot_learning_curve(run_dir: Path, title: str = "") -> Path:
-    """learning_curve.png: mean return of finished episodes vs env steps, per seed and their mean."""
+    """learning_curve.png vs env steps, per seed and their mean: the training return (episodes finished
+    in each window of max_steps x worlds world-steps, exploration included; `training_curve`) and, where
+    logged, the deterministic evaluation return (eval_return)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     rows = read_metrics(Path(run_dir) / "metrics.csv")
-    by_seed: dict[int, dict[int, float]] = {}
-    for r in rows:
-        if r["return_mean"]:
-            by_seed.setdefault(int(r["seed"]), {})[int(r["env_steps"])] = float(r["return_mean"])
     fig, ax = plt.subplots(figsize=(7, 4.2), dpi=120)
-    for seed, pts in sorted(by_seed.items()):
-        xs = sorted(pts)
-        ax.plot(xs, [pts[x] for x in xs], lw=1, alpha=0.45, label=f"seed {seed}")
-    if by_seed:
-        common = sorted(set.intersection(*(set(p) for p in by_seed.values())))
-        if common:
-            ax.plot(common, [sum(p[x] for p in by_seed.values()) / len(by_seed) for x in common], lw=2.2,
-                    color="black", label=f"mean of {len(by_seed)} seeds")
+    drawn = False
+    curves = {"return_mean": training_curve(rows, _cohort_steps(Path(run_dir))), "eval_return": {}}
+    for r in rows:
+        if r.get("eval_return"):
+            curves["eval_return"].setdefault(int(r["seed"]), {})[int(r["env_steps"])] = float(r["eval_return"])
+    for column, what, style in (("return_mean", "training", "-"), ("eval_return", "evaluation", "--")):
+        by_seed = curves[column]
+        for seed, pts in sorted(by_seed.items()):
+            xs = sorted(pts)
+            ax.plot(xs, [pts[x] for x in xs], style, lw=1, alpha=0.4, label=f"{what}, seed {seed}")
+        if by_seed:
+            drawn = True
+            common = sorted(set.intersection(*(set(p) for p in by_seed.values())))
+            if common:
+                ax.plot(common, [sum(p[x] for p in by_seed.values()) / len(by_seed) for x in common], style,
+                        lw=2.2, color="black" if column == "return_mean" else "tab:red",
+                        label=f"{what}, mean of {len(by_seed)} seeds")
     ax.set_xlabel("env steps (world-steps per replica)")
     ax.set_ylabel("episode return")
     ax.set_title(title or Path(run_dir).name)
     ax.grid(alpha=0.3)
-    if by_seed:
+    if drawn:
         ax.legend(fontsize=8)
     fig.tight_layout()
     out = Path(run_dir) / "learning_curve.png"

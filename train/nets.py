@@ -84,11 +84,13 @@ class Actor(nn.Module):
     """
 
     def __init__(self, seeds: int, n_agents: int, obs_dim: int, hidden: int, layers: int, activation: str,
-                 log_std_init: float, shared: bool, act_dim: int = 3) -> None:
+                 log_std_init: float, shared: bool, act_dim: int = 3, features=None) -> None:
         super().__init__()
         self.seeds, self.n_agents, self.shared, self.obs_dim = seeds, n_agents, shared, obs_dim
         self.pop = seeds if shared else seeds * n_agents
-        self.mlp = PopMLP(self.pop, [obs_dim] + [hidden] * layers + [act_dim], activation)
+        self.features = features  # tirelay.train.features.ObsFeatures, or None for the raw observation
+        in_dim = obs_dim if features is None else features.dim
+        self.mlp = PopMLP(self.pop, [in_dim] + [hidden] * layers + [act_dim], activation)
         self.agent_bias = nn.Parameter(torch.zeros(self.pop, n_agents, hidden)) if shared else None
         self.log_std = nn.Parameter(torch.full((self.pop, 1, act_dim), float(log_std_init)))
 
@@ -109,7 +111,7 @@ class Actor(nn.Module):
                 bias = bias.reshape(P, B, -1)
             else:
                 bias = torch.gather(self.agent_bias, 1, agent[..., None].expand(-1, -1, self.agent_bias.shape[2]))
-        return self.mlp(obs, bias)
+        return self.mlp(obs if self.features is None else self.features.flat(obs), bias)
 
     def sample(self, obs: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
         """Actions (P, B, 3) drawn from the Gaussian policy with noise from `gen` (stochastic
@@ -131,11 +133,13 @@ class Critic(nn.Module):
     Outputs are in ValueNorm's normalised units when value normalisation is on."""
 
     def __init__(self, seeds: int, per_agent: int, state_dim: int, hidden: int, layers: int,
-                 activation: str) -> None:
+                 activation: str, features=None) -> None:
         super().__init__()
         self.seeds, self.per_agent = seeds, per_agent
         self.pop = seeds * per_agent
-        self.mlp = PopMLP(self.pop, [state_dim] + [hidden] * layers + [1], activation)
+        self.features = features  # tirelay.train.features.StateFeatures, or None for the raw state
+        in_dim = state_dim if features is None else features.dim
+        self.mlp = PopMLP(self.pop, [in_dim] + [hidden] * layers + [1], activation)
 
     def init_replica(self, s: int, gen: torch.Generator) -> None:
         for p in range(s * self.per_agent, (s + 1) * self.per_agent):
@@ -143,7 +147,7 @@ class Critic(nn.Module):
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
         """state (P, B, state_dim) -> values (P, B)."""
-        return self.mlp(state)[..., 0]
+        return self.mlp(state if self.features is None else self.features.flat(state))[..., 0]
 
 
 def clip_grad_norm_per_member(params: list[nn.Parameter], max_norm: float) -> torch.Tensor:

@@ -16,11 +16,12 @@ from tirelay.io import atomic_write_text
 from tirelay.train.algos import make_learner
 from tirelay.train.checkpoint import CHECKPOINT_NAME, configs_of, load_checkpoint, save_checkpoint
 from tirelay.train.config import TrainConfig, run_config_toml
+from tirelay.train.eval_curve import EvalCurve
 from tirelay.train.learner import Learner
 from tirelay.train.logger import MetricsLog, plot_learning_curve
 
 # TrainConfig fields that a resumed run may change (the rest define the run).
-RESUMABLE_CHANGES = ("steps", "checkpoint_every", "tensorboard", "threads")
+RESUMABLE_CHANGES = ("steps", "checkpoint_every", "tensorboard", "threads", "eval_every", "eval_worlds")
 
 
 def set_threads(threads: int) -> None:
@@ -81,6 +82,7 @@ def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConf
     bar = tqdm(total=tc.steps, initial=min(learner.env_steps, tc.steps), unit="step", unit_scale=True,
                dynamic_ncols=True, disable=not progress, desc=f"{tc.algo} x{tc.seeds}",
                mininterval=0.5 if sys.stderr.isatty() else 30.0)  # a log file gets a line per 30 s
+    curve = EvalCurve(tc.eval_worlds)
     done_here = 0
     saved_at = None  # iteration of the last checkpoint written by this call
     last_return = math.nan
@@ -91,6 +93,10 @@ def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConf
             dt = time.perf_counter() - t0
             wall += dt
             sps = tc.seeds * tc.iteration_steps / dt
+            if tc.eval_every and (learner.iteration % tc.eval_every == 0 or learner.env_steps >= tc.steps):
+                t1 = time.perf_counter()
+                m.update(curve(learner))
+                wall += time.perf_counter() - t1
             metrics = {k: [float(x) for x in v.tolist()] for k, v in m.items()}
             log.write(learner.iteration, seeds, learner.env_steps, wall, sps, metrics)
             finished = [r for r in metrics["return_mean"] if not math.isnan(r)]

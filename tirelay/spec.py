@@ -1,0 +1,87 @@
+"""The observation and state layouts as named segments: one home for `5 + 3M + 3(N-1) + 4 obs_nfz`.
+
+Each segment has a name, a size (a function of N UAVs, M GPs, K_max zones and the
+`obs_nfz` slots), a per-entity width where it is a list of entities, and a meaning. The
+reference's concatenation (`tirelay.reference_parts.observation`, `global_state`), the
+docs' layout tables and the learners' entity encoders (`tirelay.train.features`) all
+read the same order; `tests/test_spec.py` checks this file against the reference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from tirelay.config import RelayConfig
+
+
+@dataclass(frozen=True)
+class Segment:
+    """`count` entities of `width` values each, starting at `start` in the flat vector."""
+
+    name: str
+    start: int
+    count: int
+    width: int
+    meaning: str
+
+    @property
+    def size(self) -> int:
+        return self.count * self.width
+
+    @property
+    def stop(self) -> int:
+        return self.start + self.size
+
+    @property
+    def slice(self) -> slice:
+        return slice(self.start, self.stop)
+
+
+def _layout(parts: list[tuple[str, int, int, str]]) -> dict[str, Segment]:
+    out, start = {}, 0
+    for name, count, width, meaning in parts:
+        out[name] = Segment(name, start, count, width, meaning)
+        start += count * width
+    return out
+
+
+def obs_segments(cfg: RelayConfig) -> dict[str, Segment]:
+    """UAV i's observation, in order (docs/model-notes.md "Observation of UAV i")."""
+    n, m = cfg.n_uavs, cfg.n_ground
+    return _layout([
+        ("own_pos", 1, 2, "own position (x, y) in map units"),
+        ("own_battery", 1, 1, "battery / battery_mah"),
+        ("own_power", 1, 1, "last power, (P - power_min) / (power_max - power_min)"),
+        ("time", 1, 1, "t / max_steps"),
+        ("gp_rel", m, 2, "every GP's position minus own, x and y interleaved"),
+        ("gp_covered", m, 1, "1 where the GP had an established link last step"),
+        ("uav_rel", n - 1, 2, "other UAVs' positions minus own, ascending index, self skipped"),
+        ("uav_alive", n - 1, 1, "other UAVs' alive flags"),
+        ("nfz", cfg.obs_nfz, 4, "nearest zones by edge distance: centre minus own (2), radius, present flag"),
+    ])
+
+
+def state_segments(cfg: RelayConfig) -> dict[str, Segment]:
+    """The critic's global state, in order (docs/model-notes.md "Global state")."""
+    n, m, k = cfg.n_uavs, cfg.n_ground, cfg.k_max
+    return _layout([
+        ("uav_pos", n, 2, "UAV positions (dead ones where they died)"),
+        ("gp_pos", m, 2, "GP positions"),
+        ("nfz", k, 3, "zones (cx, cy, r), zero rows past the world's count"),
+        ("gp_covered", m, 1, "GP covered flags"),
+        ("battery", n, 1, "batteries / battery_mah"),
+        ("alive", n, 1, "alive flags"),
+        ("nfz_present", k, 1, "zone present flags"),
+        ("time", 1, 1, "t / max_steps"),
+    ])
+
+
+def segments_size(segments: dict[str, Segment]) -> int:
+    return max(s.stop for s in segments.values())
+
+
+def layout_table(segments: dict[str, Segment]) -> str:
+    """A Markdown table of the segments (for the docs)."""
+    rows = ["| segment | offset | entities x width | meaning |", "|---|---|---|---|"]
+    rows += [f"| `{s.name}` | {s.start} | {s.count} x {s.width} | {s.meaning} |" for s in segments.values()]
+    return "\n".join(rows)

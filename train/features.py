@@ -1,0 +1,171 @@
+"""What the networks read: the flat observation/state as is ('raw'), or as entities with derived
+features ('rich'), computed in torch from the documented layout (`tirelay.spec`).
+
+The derived features use nothing but the UAV's own observation (or, for the critic, the
+global state), so decentralised execution is kept; they only spare the networks from
+learning geometry an engineer writes in one line: distances, which GP this UAV is the
+nearest live UAV to, the power a link of that length needs (free-space budget + 6 dB
+margin, normalised to the power range), the edge distance of each zone.
+
+Entities (leading dims `...` are anything, e.g. (P, B)):
+    own  (..., 5)          position, battery, last power, time
+    gp   (..., M, 6)       dx, dy, covered, distance, nearest flag, power needed
+    uav  (..., N-1, 5)     dx, dy, alive, distance, power needed     mask: alive
+    nfz  (..., Z, 6)       dx, dy, radius, present, edge distance, inside    mask: present
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+from tirelay.config import RelayConfig
+from tirelay.spec import obs_segments, state_segments
+
+from tirelay.train.config import FEATURES
+GP_WIDTH, UAV_WIDTH, NFZ_WIDTH, OWN_WIDTH = 6, 5, 6, 5
+FAR = 2.0  # stands for "no other live UAV" in distances (map units; the map's diagonal is 1.41)
+LINK_MARGIN_DB = 6.0
+
+
+class Geometry:
+    """Link-budget helpers from the env config."""
+
+    def __init__(self, cfg: RelayConfig) -> None:
+        self.area_m, self.alt_m = cfg.area_m, cfg.uav_altitude_m
+        self.fspl0 = 20 * math.log10(cfg.freq_ghz) + 92.45 - 60.0  # FSPL = 20 log10(d_m) + fspl0
+        self.need0 = cfg.rssi_th_dbm + LINK_MARGIN_DB - cfg.g_ant_db
+        self.p_lo, self.p_span = cfg.power_min_dbm, cfg.power_max_dbm - cfg.power_min_dbm
+
+    def power_needed(self, d: torch.Tensor, air_ground: bool) -> torch.Tensor:
+        """Normalised power (0 = power_min, 1 = power_max; may exceed) for a link of d map units."""
+        d_m = d * self.area_m
+        if air_ground:
+            d_m = torch.sqrt(d_m * d_m + self.alt_m ** 2)
+        p = self.need0 + 20 * torch.log10(d_m.clamp_min(1.0)) + self.fspl0
+        return ((p - self.p_lo) / self.p_span).clamp(-0.5, 1.5)
+
+
+class ObsFeatures:
+    """Actor inputs of one env config: `flat(obs)` for MLPs, `entities(obs)` for set encoders."""
+
+    def __init__(self, kind: str, cfg: RelayConfig) -> None:
+        if kind not in FEATURES:
+            raise ValueError(f"features must be one of {FEATURES}, got {kind!r}")
+        self.kind, self.cfg = kind, cfg
+        self.seg = obs_segments(cfg)
+        self.geo = Geometry(cfg)
+        n, m, z = cfg.n_uavs, cfg.n_ground, cfg.obs_nfz
+        self.dim = cfg.obs_dim if kind == "raw" else OWN_WIDTH + m * GP_WIDTH + (n - 1) * UAV_WIDTH + z * NFZ_WIDTH
+
+    def entities(self, obs: torch.Tensor) -> dict[str, torch.Tensor]:
+        s, lead = self.seg, obs.shape[:-1]
+        own = obs[..., :OWN_WIDTH]
+        gp_rel = obs[..., s["gp_rel"].slice].reshape(*lead, -1, 2)
+        covered = obs[..., s["gp_covered"].slice]
+        uav_rel = obs[..., s["uav_rel"].slice].reshape(*lead, -1, 2)
+        alive = obs[..., s["uav_alive"].slice]
+        zones = obs[..., s["nfz"].slice].reshape(*lead, -1, 4)
+
+        d_gp = gp_rel.norm(dim=-1)  # (..., M)
+        if uav_rel.shape[-2]:
+            # other UAV k's distance to GP j: |(g_j - p_i) - (p_k - p_i)|, dead ones far away
+            d_other = (gp_rel[..., :, None, :] - uav_rel[..., None, :, :]).norm(dim=-1)  # (..., M, N-1)
+            d_other = torch.where(alive[..., None, :] > 0.5, d_other, torch.full_like(d_other, FAR)).amin(-1)
+        else:
+            d_other = torch.full_like(d_gp, FAR)
+        nearest = (d_gp <= d_other).to(obs.dtype)
+        gp = torch.cat([gp_rel, covered[..., None], d_gp[..., None], nearest[..., None],
+                        self.geo.power_needed(d_gp, air_ground=True)[..., None]], -1)
+        d_uav = uav_rel.norm(dim=-1)
+        uav = torch.cat([uav_rel, alive[..., None], d_uav[..., None],
+                         self.geo.power_needed(d_uav, air_ground=False)[..., None]], -1)
+        present = zones[..., 3]
+        edge = (zones[..., :2].norm(dim=-1) - zones[..., 2]) * present
+        nfz = torch.cat([zones, edge[..., None], ((edge < 0) & (present > 0.5)).to(obs.dtype)[..., None]], -1)
+        return {"own": own, "gp": gp, "uav": uav, "uav_mask": alive, "nfz": nfz, "nfz_mask": present}
+
+    def flat(self, obs: torch.Tensor) -> torch.Tensor:
+        """(..., obs_dim) -> (..., dim)."""
+        if self.kind == "raw":
+            return obs
+        e = self.entities(obs)
+        lead = obs.shape[:-1]
+        return torch.cat([e["own"], e["gp"].reshape(*lead, -1), e["uav"].reshape(*lead, -1),
+                          e["nfz"].reshape(*lead, -1)], -1)
+
+
+class StateFeatures:
+    """Critic inputs: the raw state, plus ('rich') each GP's distance to its nearest live UAV and
+    the power that link needs, each UAV pair's distance and each UAV's distance to the nearest
+    zone edge (negative inside)."""
+
+    def __init__(self, kind: str, cfg: RelayConfig) -> None:
+        if kind not in FEATURES:
+            raise ValueError(f"features must be one of {FEATURES}, got {kind!r}")
+        self.kind, self.cfg = kind, cfg
+        self.seg = state_segments(cfg)
+        self.geo = Geometry(cfg)
+        n, m = cfg.n_uavs, cfg.n_ground
+        self.iu = torch.triu_indices(n, n, 1)
+        self.dim = cfg.state_dim + (0 if kind == "raw" else 2 * m + self.iu.shape[1] + n)
+
+    def entities(self, state: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Tokens for a set critic: uav (..., N, 6) position, battery, alive, distance to the
+        nearest other live UAV, nearest zone edge; gp (..., M, 5) position, covered, distance to
+        the nearest live UAV, power needed; nfz (..., K, 4) with mask nfz_mask; ctx (..., 1) time."""
+        s, lead = self.seg, state.shape[:-1]
+        uav = state[..., s["uav_pos"].slice].reshape(*lead, -1, 2)
+        gp = state[..., s["gp_pos"].slice].reshape(*lead, -1, 2)
+        zones = state[..., s["nfz"].slice].reshape(*lead, -1, 3)
+        alive = state[..., s["alive"].slice]
+        present = state[..., s["nfz_present"].slice]
+        d_near, edge = self._gp_nearest(gp, uav, alive > 0.5), self._zone_edge(uav, zones, present > 0.5)
+        uu = (uav[..., :, None, :] - uav[..., None, :, :]).norm(dim=-1)
+        eye = torch.eye(uu.shape[-1], dtype=torch.bool)
+        uu = torch.where(eye | (alive[..., None, :] < 0.5), torch.full_like(uu, FAR), uu).amin(-1)
+        battery = state[..., s["battery"].slice]
+        return {"ctx": state[..., s["time"].slice],
+                "uav": torch.cat([uav, battery[..., None], alive[..., None], uu[..., None], edge[..., None]], -1),
+                "uav_mask": alive,
+                "gp": torch.cat([gp, state[..., s["gp_covered"].slice][..., None], d_near[..., None],
+                                 self.geo.power_needed(d_near, air_ground=True)[..., None]], -1),
+                "nfz": torch.cat([zones, present[..., None]], -1), "nfz_mask": present}
+
+    @staticmethod
+    def _gp_nearest(gp: torch.Tensor, uav: torch.Tensor, alive: torch.Tensor) -> torch.Tensor:
+        d = (gp[..., :, None, :] - uav[..., None, :, :]).norm(dim=-1)  # (..., M, N)
+        return torch.where(alive[..., None, :], d, torch.full_like(d, FAR)).amin(-1)
+
+    @staticmethod
+    def _zone_edge(uav: torch.Tensor, zones: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
+        if not zones.shape[-2]:
+            return torch.full(uav.shape[:-1], FAR, dtype=uav.dtype)
+        edge = (uav[..., :, None, :] - zones[..., None, :, :2]).norm(dim=-1) - zones[..., None, :, 2]
+        return torch.where(present[..., None, :], edge, torch.full_like(edge, FAR)).amin(-1)
+
+    def flat(self, state: torch.Tensor) -> torch.Tensor:
+        if self.kind == "raw":
+            return state
+        s, lead = self.seg, state.shape[:-1]
+        uav = state[..., s["uav_pos"].slice].reshape(*lead, -1, 2)
+        gp = state[..., s["gp_pos"].slice].reshape(*lead, -1, 2)
+        zones = state[..., s["nfz"].slice].reshape(*lead, -1, 3)
+        alive = state[..., s["alive"].slice] > 0.5
+        present = state[..., s["nfz_present"].slice] > 0.5
+        d_near, edge = self._gp_nearest(gp, uav, alive), self._zone_edge(uav, zones, present)
+        uu = (uav[..., :, None, :] - uav[..., None, :, :]).norm(dim=-1)[..., self.iu[0], self.iu[1]]
+        return torch.cat([state, d_near, self.geo.power_needed(d_near, air_ground=True), uu, edge], -1)
+
+
+def distance_potential(state: torch.Tensor, cfg: RelayConfig) -> torch.Tensor:
+    """Φ(s) = (d_max_ag - d̄) / (d_max_ag - d_safe_ag): R_dist's formula without its clip, so it keeps
+    its slope where R_dist is flat (d̄ > d_max_ag: every UAV far from the GPs). state (..., Ds) -> (...)."""
+    seg = state_segments(cfg)
+    lead = state.shape[:-1]
+    uav = state[..., seg["uav_pos"].slice].reshape(*lead, -1, 2)
+    gp = state[..., seg["gp_pos"].slice].reshape(*lead, -1, 2)
+    alive = state[..., seg["alive"].slice] > 0.5
+    d_m = StateFeatures._gp_nearest(gp, uav, alive).mean(-1) * cfg.area_m
+    return (cfg.d_max_ag_m - d_m) / (cfg.d_max_ag_m - cfg.d_safe_ag_m)

@@ -1,0 +1,28 @@
+"""The networks a MAPPO config asks for (`encoder`, `features`), built in one place.
+
+The learner, checkpoints and evaluation all build actors and critics here, so a checkpoint
+always rebuilds exactly the architecture it was trained with.
+"""
+
+from __future__ import annotations
+
+from tirelay.config import RelayConfig
+from tirelay.train.config import TrainConfig
+from tirelay.train.features import ObsFeatures, StateFeatures
+from tirelay.train.nets import Actor, Critic
+from tirelay.train.setnets import SetActor, SetCritic
+
+
+def make_actor(seeds: int, env_cfg: RelayConfig, tc: TrainConfig) -> Actor | SetActor:
+    if tc.encoder == "set":
+        return SetActor(seeds, env_cfg, tc.hidden, tc.layers, tc.activation, tc.log_std_init)
+    feats = None if tc.features == "raw" else ObsFeatures(tc.features, env_cfg)
+    return Actor(seeds, env_cfg.n_uavs, env_cfg.obs_dim, tc.hidden, tc.layers, tc.activation, tc.log_std_init,
+                 tc.share_policy, features=feats)
+
+
+def make_critic(seeds: int, per_agent: int, env_cfg: RelayConfig, tc: TrainConfig) -> Critic | SetCritic:
+    if tc.encoder == "set":
+        return SetCritic(seeds, per_agent, env_cfg, tc.hidden, tc.layers, tc.activation)
+    feats = None if tc.features == "raw" else StateFeatures(tc.features, env_cfg)
+    return Critic(seeds, per_agent, env_cfg.state_dim, tc.hidden, tc.layers, tc.activation, features=feats)
