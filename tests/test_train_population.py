@@ -8,6 +8,7 @@ import torch
 from tirelay.config import RelayConfig
 from tirelay.train.config import TrainConfig
 from tirelay.train.learner import Learner
+from tirelay.train.pretrain import pretrain_from_heuristic
 
 # max_steps=10 so the three iterations cross truncations; destroy mode and small batteries
 # add terminations and dead UAVs (death masking)
@@ -17,6 +18,8 @@ BASE = dict(worlds=16, rollout_steps=8, epochs=2, minibatches=2, hidden=16, step
 
 def run(tc: TrainConfig, iterations: int = 3):
     learner = Learner(ENV, tc)
+    if tc.pretrain == "heuristic":  # what the runner does before the first iteration
+        pretrain_from_heuristic(learner)
     metrics = [learner.iterate() for _ in range(iterations)]
     return learner, metrics
 
@@ -25,10 +28,13 @@ def run(tc: TrainConfig, iterations: int = 3):
     dict(eps_correction="mixture"),
     dict(eps_correction="drop", share_policy=True, critic_per_agent=True),
     dict(eps_correction="none", algo="mixgreedy", anneal_lr=True),
+    dict(algo="mappo", eps=None, features="rich", shaping=2.0, pretrain="heuristic", pretrain_worlds=8,
+         pretrain_epochs=2, pretrain_rounds=2),
+    dict(algo="mappo", eps=None, encoder="set", critic_per_agent=True),
 ])
 def test_a_population_replica_equals_its_solo_run(variant):
-    pop, pop_m = run(TrainConfig(**BASE, **variant, seeds=3, seed=4))
-    solo, solo_m = run(TrainConfig(**BASE, **variant, seeds=1, seed=5))  # replica 1 of the population
+    pop, pop_m = run(TrainConfig(**{**BASE, **variant}, seeds=3, seed=4))
+    solo, solo_m = run(TrainConfig(**{**BASE, **variant}, seeds=1, seed=5))  # replica 1 of the population
     k_a = 1 if pop.actor.shared else ENV.n_uavs
     for p_pop, p_solo in zip(pop.actor.parameters(), solo.actor.parameters(), strict=True):
         torch.testing.assert_close(p_pop[k_a:2 * k_a], p_solo, rtol=1e-5, atol=1e-6)

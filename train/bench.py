@@ -8,11 +8,13 @@ import torch
 
 from tirelay.config import RelayConfig
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
+from tirelay.train.config import PRESETS as TRAIN_PRESETS
 from tirelay.train.runner import set_threads
 
 PRESETS = {
-    # the defaults of TrainConfig: 2x64 tanh MLPs, 5 epochs, T=32 x 256 worlds per replica
-    "default": {},
+    # `tirelay train --preset NAME`: default (2x64 tanh MLPs, 5 epochs, T=32 x 256 worlds), strong, invariant;
+    # the kickstart of strong is a one-off before training and is not part of an iteration
+    **{k: {f: v for f, v in p.items() if not f.startswith("pretrain")} for k, p in TRAIN_PRESETS.items()},
     # BenchMARL's MAPPO on VMAS-like settings: 2x256 tanh actor and critic (shared parameters),
     # 600 worlds x 100 steps = 60k frames per iteration, 45 epochs of 15 minibatches of 4000
     # frames (BenchMARL: 4096).
@@ -31,7 +33,7 @@ def bench_train(env_cfg: RelayConfig, algo: str, seeds: int, preset: str, iterat
         raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
     # off-policy: no random-action warm-up, so every timed step includes its gradient updates
     no_warmup = {"warmup_steps": 0} if algo in OFFPOLICY_ALGOS else {}
-    fields = {"algo": algo, "seeds": seeds, **no_warmup, **PRESETS[preset], **(extra or {})}
+    fields = {"seeds": seeds, **no_warmup, **PRESETS[preset], "algo": algo, **(extra or {})}
     tc = TrainConfig.from_dict(fields)
     set_threads(tc.threads)  # process-wide; 1 is far faster on a machine shared with other jobs
     learner = make_learner(env_cfg, tc)

@@ -17,6 +17,7 @@ from tirelay.config import RelayConfig
 from tirelay.io import atomic_write_bytes
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
 from tirelay.train.models import make_actor
+from tirelay.train.shield import shield_moves
 from tirelay.train.nets import Actor, copy_members
 
 FORMAT = "tirelay-train-checkpoint"
@@ -116,8 +117,10 @@ class TrainedPolicy:
         a = (self.actor.mean(x) if self.deterministic else self.actor.sample(x, self.gen)).view(N, W, 3)
         low = torch.tensor(env.config.action_low)
         span = torch.tensor(env.config.action_high) - low
-        act = low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * span
-        return act.transpose(0, 1).contiguous()
+        act = (low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * span).transpose(0, 1)
+        if getattr(self.actor, "shield", False):
+            act = shield_moves(obs, act, env.config)
+        return act.contiguous()
 
 
 def replica_actor(payload: dict, replica: int) -> Actor:

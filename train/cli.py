@@ -8,7 +8,7 @@ import math
 from dataclasses import fields
 from pathlib import Path
 
-from tirelay.train.config import ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, TrainConfig, field_docs, read_run_config
+from tirelay.train.config import ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, PRESETS, PRETRAINS, TrainConfig, field_docs, read_run_config
 
 TRAIN_EPILOG = """\
 examples:
@@ -23,7 +23,7 @@ Every flag sets the TrainConfig field of the same name (underscores for dashes);
 flags override it. The run folder's config.toml is the resolved config of both.
 """
 
-_CHOICES = {"algo": ALGOS, "eps_correction": EPS_CORRECTIONS, "activation": ACTIVATIONS, "features": FEATURES, "encoder": ENCODERS}
+_CHOICES = {"algo": ALGOS, "eps_correction": EPS_CORRECTIONS, "activation": ACTIVATIONS, "features": FEATURES, "encoder": ENCODERS, "pretrain": PRETRAINS}
 
 
 def _int_arg(text: str) -> int:
@@ -44,8 +44,8 @@ def add_train_config_flags(p: argparse.ArgumentParser) -> None:
     for f in fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
         d = getattr(default, f.name)
-        shown = "0.97 for mixgreedy, 0 for mappo" if f.name == "eps" else (
-            "steps / eps_decays" if f.name == "eps_decay_every" else d)
+        shown = {"eps": "0.97 for mixgreedy, 0 for mappo", "eps_decay_every": "steps / eps_decays",
+                 "features": "raw for the mlp encoder, rich for set"}.get(f.name, d)
         help_ = f"{docs.get(f.name, '')} (default: {shown})".replace("%", "%%")
         kw = dict(dest=f.name, default=argparse.SUPPRESS, help=help_)
         if f.type == "bool":
@@ -77,6 +77,10 @@ def register(sub, bench_sub) -> None:
                    help="continue the run in --out from its last checkpoint (only --steps, --checkpoint-every, "
                         "--tensorboard and --threads may change)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    p.add_argument("--preset", default="default", choices=sorted(PRESETS),
+                   help="a named recipe of train fields, below --config and explicit flags: 'strong' (MAPPO on rich "
+                        "features, kickstarted from the heuristic; docs/strong-recipe.md), 'invariant' (the set "
+                        "encoder: one policy for any n_uavs and n_ground) (default: default)")
     _add_env_config_args(p, "env fields, and a [train] table")
     add_train_config_flags(p)
     p.set_defaults(func=lambda a: _cmd_train(a, names))
@@ -102,7 +106,8 @@ def register(sub, bench_sub) -> None:
                                          "the time split between env.step, the rollout policy and the update.")
     b.add_argument("--algo", default="mappo", choices=ALGOS)
     b.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 4], help="replica counts to measure")
-    b.add_argument("--preset", default="default", choices=["default", "benchmarl"])
+    b.add_argument("--preset", default="default", choices=["benchmarl", *sorted(PRESETS)],
+                   help="train fields to measure: a `tirelay train --preset` or 'benchmarl' (default: default)")
     b.add_argument("--iterations", type=int, default=2, help="at least this many timed iterations (default 2)")
     b.add_argument("--seconds", type=float, default=10.0, help="and at least this long (default 10 s)")
     b.add_argument("--worlds", type=int, default=None, help="worlds per replica (default: the preset's)")
@@ -131,7 +136,7 @@ def _cmd_train(args, names: set[str]) -> int:
                         env_changes=bool(args.config or args.overrides), progress=args.progress)
     else:
         env_cfg, table = _env_config(args)
-        tc = TrainConfig.from_dict({**table, **explicit})
+        tc = TrainConfig.from_dict({**PRESETS[args.preset], **table, **explicit})
         learner = train(args.out, env_cfg, tc, progress=args.progress)
     print(f"trained {learner.tc.seeds} replica(s) for {learner.env_steps:,} world-steps each "
           f"({learner.iteration} iterations); results in {args.out}/ (metrics.csv, checkpoint.pt, learning_curve.png)")

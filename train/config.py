@@ -30,8 +30,19 @@ ALGOS = ("mixgreedy", "mappo", *OFFPOLICY_ALGOS)
 EPS_CORRECTIONS = ("none", "mixture", "drop")
 ACTIVATIONS = ("tanh", "relu")
 FEATURES = ("raw", "rich")  # tirelay.train.features
-ENCODERS = ("mlp", "set")  # tirelay.train.nets, tirelay.train.setnets
+ENCODERS = ("mlp", "set")
+PRETRAINS = ("none", "heuristic")  # tirelay.train.pretrain  # tirelay.train.nets, tirelay.train.setnets
 PAPER_EPS = 0.97  # the paper's best initial ε (§5, Fig. 10)
+
+
+# Named recipes (`tirelay train --preset NAME`): TrainConfig fields under a config file and explicit flags.
+# docs/strong-recipe.md has the measurements behind "strong"; "invariant" is the set encoder.
+PRESETS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "strong": {"algo": "mappo", "features": "rich", "pretrain": "heuristic", "pretrain_rounds": 3,
+               "log_std_init": -1.0, "lr": 1e-3, "critic_lr": 1e-3, "shield": True},
+    "invariant": {"algo": "mappo", "encoder": "set"},
+}
 
 
 @dataclass(frozen=True)
@@ -84,6 +95,9 @@ class TrainConfig:
     """Potential-based reward shaping for the learner only (metrics and evaluation use the env's reward):
     adds shaping x (γ Φ(s') - Φ(s)), Φ = R_dist's formula without its clip, so moving toward the GPs pays
     even where R_dist is flat at 0; it leaves the optimal policy unchanged (Ng et al. 1999)."""
+    shaping_nfz: float = 0.0
+    """Potential-based shaping toward the outside of no-fly zones (learner only, like shaping): Φ = -shaping_nfz x
+    each live UAV's depth inside zones as a fraction of the radius (train/features.py nfz_potential)."""
     value_norm: bool = True
     """Learn values of returns normalised by a running mean/std (MAPPO's ValueNorm)."""
     value_norm_beta: float = 0.99999
@@ -110,6 +124,25 @@ class TrainConfig:
     """One actor for all UAVs with a one-hot agent id (default: an independent actor per UAV, as the paper)."""
     critic_per_agent: bool = False
     """One centralised critic per UAV (the paper's literal layout); default: one per replica (same target V(s))."""
+
+    # --- kickstart (train/pretrain.py) ---
+    pretrain: str = "none"
+    """'heuristic': before the first iteration, behaviour-clone the built-in heuristic into the actors and fit
+    the critic to its returns (one heuristic episode in each of pretrain_worlds fresh worlds per replica);
+    'none': start from the random initialisation."""
+    pretrain_worlds: int = 512
+    """Worlds per replica the heuristic plays (one episode each) for pretrain."""
+    pretrain_rounds: int = 1
+    """Rounds of pretrain: 1 = behaviour cloning of the heuristic's own episodes; each further round
+    (DAgger) plays the cloned policy and adds its states, labelled with the heuristic's actions."""
+    pretrain_epochs: int = 10
+    """Passes over the heuristic's data in pretrain."""
+    pretrain_lr: float = 1e-3
+    """Adam learning rate of pretrain (actors' means and critics)."""
+
+    shield: bool = False
+    """Project each UAV's move out of the no-fly zones in its observation before the env sees it (part of the
+    policy: training, evaluation and rendering; train/shield.py)."""
 
     # --- Mix-Greedy exploration (Algorithm 1 lines 7-11, 16-17) ---
     eps: float | None = None
@@ -245,14 +278,19 @@ class TrainConfig:
         need(self.eps_correction in EPS_CORRECTIONS,
              f"eps_correction must be one of {EPS_CORRECTIONS}, got {self.eps_correction!r}")
         need(self.features in FEATURES, f"features must be one of {FEATURES}, got {self.features!r}")
+        need(self.pretrain in PRETRAINS, f"pretrain must be one of {PRETRAINS}, got {self.pretrain!r}")
+        need(self.pretrain == "none" or self.algo not in OFFPOLICY_ALGOS,
+             f"pretrain applies to mixgreedy and mappo, got algo {self.algo!r}")
+        need(self.pretrain_lr > 0, f"pretrain_lr must be > 0, got {self.pretrain_lr}")
         need(self.encoder in ENCODERS, f"encoder must be one of {ENCODERS}, got {self.encoder!r}")
         need(self.encoder != "set" or self.features == "rich",
              f"the set encoder reads entity features: features must be 'rich', got {self.features!r}")
         if self.algo in OFFPOLICY_ALGOS:
-            need(self.encoder == "mlp" and self.features == "raw",
-                 f"{self.algo} uses the mlp encoder on raw inputs; encoder/features apply to mixgreedy and mappo")
+            need(self.encoder == "mlp" and self.features == "raw" and not self.shield,
+                 f"{self.algo} uses the mlp encoder on raw inputs; encoder/features/shield apply to mixgreedy and mappo")
         need(self.activation in ACTIVATIONS, f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
         for name in ("steps", "worlds", "seeds", "rollout_steps", "epochs", "minibatches", "hidden", "layers",
+                     "pretrain_worlds", "pretrain_epochs", "pretrain_rounds",
                      "checkpoint_every", "eps_decays", "eps_decay_every"):
             need(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
         need(self.seed >= 0, f"seed must be >= 0, got {self.seed}")
@@ -264,7 +302,7 @@ class TrainConfig:
              "of an iteration")
         for name in ("lr", "critic_lr", "adam_eps", "max_grad_norm"):
             need(getattr(self, name) > 0, f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("clip", "value_clip", "ent_coef", "shaping"):
+        for name in ("clip", "value_clip", "ent_coef", "shaping", "shaping_nfz"):
             need(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
         for name in ("gamma", "gae_lambda", "eps", "eps_decay", "eps_min"):
             need(0.0 <= getattr(self, name) <= 1.0, f"{name} must be in [0, 1], got {getattr(self, name)}")

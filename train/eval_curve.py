@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import torch
 
+from tirelay.train.shield import shield_moves
+
 CURVE_SEED = 2_000_003  # training uses seed .. seed + S - 1, `tirelay eval` 1_000_003 and up
 CURVE_COLUMNS = ("eval_return", "eval_coverage", "eval_connectivity")
 
@@ -37,7 +39,10 @@ class EvalCurve:
         for _ in range(cfg.max_steps):
             obs = env.obs.view(S, We, N, -1).transpose(1, 2).reshape(actor.pop, -1, env.obs_dim)
             a = actor.mean(obs).view(S, N, We, 3).clamp(-1.0, 1.0)
-            act.view(S, We, N, 3).copy_((low + (a + 1.0) * 0.5 * span).transpose(1, 2))
+            scaled = (low + (a + 1.0) * 0.5 * span).transpose(1, 2)  # (S, We, N, 3)
+            if getattr(actor, "shield", False):
+                scaled = shield_moves(env.obs.view(S, We, N, -1), scaled, cfg)
+            act.view(S, We, N, 3).copy_(scaled)
             info = env.step(act).info
             first = info["done"] & ~finished
             for col, key in keys.items():

@@ -8,7 +8,9 @@ nearest live UAV to, the power a link of that length needs (free-space budget + 
 margin, normalised to the power range), the edge distance of each zone.
 
 Entities (leading dims `...` are anything, e.g. (P, B)):
-    own  (..., 5)          position, battery, last power, time
+    own  (..., 12)         position, battery, last power, time; centroid (dx, dy) of the GPs this UAV
+                           is nearest to, their share, its distance, the power the farthest of them
+                           needs; the swarm's centre (dx, dy; self included)
     gp   (..., M, 6)       dx, dy, covered, distance, nearest flag, power needed
     uav  (..., N-1, 5)     dx, dy, alive, distance, power needed     mask: alive
     nfz  (..., Z, 6)       dx, dy, radius, present, edge distance, inside    mask: present
@@ -24,7 +26,7 @@ from tirelay.config import RelayConfig
 from tirelay.spec import obs_segments, state_segments
 
 from tirelay.train.config import FEATURES
-GP_WIDTH, UAV_WIDTH, NFZ_WIDTH, OWN_WIDTH = 6, 5, 6, 5
+GP_WIDTH, UAV_WIDTH, NFZ_WIDTH, OWN_WIDTH = 6, 5, 6, 12
 FAR = 2.0  # stands for "no other live UAV" in distances (map units; the map's diagonal is 1.41)
 LINK_MARGIN_DB = 6.0
 
@@ -61,7 +63,7 @@ class ObsFeatures:
 
     def entities(self, obs: torch.Tensor) -> dict[str, torch.Tensor]:
         s, lead = self.seg, obs.shape[:-1]
-        own = obs[..., :OWN_WIDTH]
+        own = obs[..., :5]
         gp_rel = obs[..., s["gp_rel"].slice].reshape(*lead, -1, 2)
         covered = obs[..., s["gp_covered"].slice]
         uav_rel = obs[..., s["uav_rel"].slice].reshape(*lead, -1, 2)
@@ -81,6 +83,14 @@ class ObsFeatures:
         d_uav = uav_rel.norm(dim=-1)
         uav = torch.cat([uav_rel, alive[..., None], d_uav[..., None],
                          self.geo.power_needed(d_uav, air_ground=False)[..., None]], -1)
+        # the GPs this UAV is the nearest live UAV to (one k-means assignment step): their centroid,
+        # share and the power the farthest of them needs; and the swarm's centre
+        served = nearest.sum(-1, keepdim=True)
+        centroid = (gp_rel * nearest[..., None]).sum(-2) / served.clamp_min(1.0)
+        far_need = (self.geo.power_needed(d_gp, air_ground=True) * nearest).amax(-1, keepdim=True)
+        swarm = (uav_rel * alive[..., None]).sum(-2) / (1.0 + alive.sum(-1, keepdim=True))
+        own = torch.cat([own, centroid, served / max(1, gp_rel.shape[-2]), centroid.norm(dim=-1, keepdim=True),
+                         far_need, swarm], -1)
         present = zones[..., 3]
         edge = (zones[..., :2].norm(dim=-1) - zones[..., 2]) * present
         nfz = torch.cat([zones, edge[..., None], ((edge < 0) & (present > 0.5)).to(obs.dtype)[..., None]], -1)
@@ -169,3 +179,21 @@ def distance_potential(state: torch.Tensor, cfg: RelayConfig) -> torch.Tensor:
     alive = state[..., seg["alive"].slice] > 0.5
     d_m = StateFeatures._gp_nearest(gp, uav, alive).mean(-1) * cfg.area_m
     return (cfg.d_max_ag_m - d_m) / (cfg.d_max_ag_m - cfg.d_safe_ag_m)
+
+
+def nfz_potential(state: torch.Tensor, cfg: RelayConfig) -> torch.Tensor:
+    """Φ(s) = -(mean over live UAVs of how deep each is inside zones, as a fraction of the radius, summed
+    over zones): 0 outside every zone, down to -1 per zone at its centre. P_nfz counts a UAV inside as 1
+    however deep; this potential's slope points out of the zone. state (..., Ds) -> (...)."""
+    seg = state_segments(cfg)
+    lead = state.shape[:-1]
+    uav = state[..., seg["uav_pos"].slice].reshape(*lead, -1, 2)
+    zones = state[..., seg["nfz"].slice].reshape(*lead, -1, 3)
+    if not zones.shape[-2]:
+        return torch.zeros(lead, dtype=state.dtype)
+    alive = state[..., seg["alive"].slice]
+    present = state[..., seg["nfz_present"].slice]
+    d = (uav[..., :, None, :] - zones[..., None, :, :2]).norm(dim=-1)  # (..., N, K)
+    r = zones[..., None, :, 2].clamp_min(1e-6)
+    depth = ((r - d) / r).clamp_min(0.0) * present[..., None, :]
+    return -(depth.sum(-1) * alive).sum(-1) / alive.sum(-1).clamp_min(1.0)

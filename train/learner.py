@@ -25,8 +25,9 @@ from tirelay.env import RelayEnv
 from tirelay.types import TERM_NAMES
 from tirelay.train.config import TrainConfig
 from tirelay.train.explore import behaviour_log_prob, replace_actions
-from tirelay.train.features import distance_potential
+from tirelay.train.features import distance_potential, nfz_potential
 from tirelay.train.gae import gae, next_values_for
+from tirelay.train.shield import shield_moves
 from tirelay.train.models import make_actor, make_critic
 from tirelay.train.nets import clip_grad_norm_per_member, gaussian_log_prob, take
 from tirelay.train.valuenorm import ValueNorm
@@ -143,6 +144,8 @@ class Learner:
             if tc.eps_correction == "mixture":
                 self.logb[:, :, t] = behaviour_log_prob(logp, a, eps[t])
             scaled = self.low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * self.span
+            if tc.shield:
+                scaled = shield_moves(obs, scaled, self.env_config)
             self.env_act.view(S, Wr, N, 3).copy_(scaled.transpose(1, 2))
             t1 = time.perf_counter()
             res = env.step(self.env_act)
@@ -187,17 +190,25 @@ class Learner:
 
     def _shaped_reward(self) -> torch.Tensor:
         """(S, T, Wr) rewards the critic and the advantages see: the env's, plus the potential-based
-        term shaping x (γ Φ(s') - Φ(s)) of `distance_potential` (Ng et al. 1999: it leaves the optimal
-        policy unchanged). s' is the final state where an episode ended, Φ = 0 after termination."""
-        tc = self.tc
-        if tc.shaping == 0.0:
+        term γ Φ(s') - Φ(s) with Φ = shaping x `distance_potential` + shaping_nfz x `nfz_potential`
+        (Ng et al. 1999: it leaves the optimal policy unchanged). s' is the final state where an episode ended, Φ = 0 after termination."""
+        tc, cfg = self.tc, self.env_config
+        if tc.shaping == 0.0 and tc.shaping_nfz == 0.0:
             return self.reward
+
+        def potential(state: torch.Tensor) -> torch.Tensor:
+            phi = torch.zeros(state.shape[:-1])
+            if tc.shaping:
+                phi = phi + tc.shaping * distance_potential(state, cfg)
+            if tc.shaping_nfz:
+                phi = phi + tc.shaping_nfz * nfz_potential(state, cfg)
+            return phi
+
         T = self.T
-        phi = distance_potential(self.state, self.env_config)  # (S, T+1, Wr)
+        phi = potential(self.state)  # (S, T+1, Wr)
         ended = self.done & ~self.truncated
-        nxt = next_values_for(phi[:, :T], phi[:, T], distance_potential(self.final_state, self.env_config),
-                              self.truncated, ended)
-        return self.reward + tc.shaping * (tc.gamma * nxt - phi[:, :T])
+        nxt = next_values_for(phi[:, :T], phi[:, T], potential(self.final_state), self.truncated, ended)
+        return self.reward + tc.gamma * nxt - phi[:, :T]
 
     def _training_batch(self) -> "Batch":
         """Values, GAE, ValueNorm and advantage normalisation: the data the PPO epochs read."""

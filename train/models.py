@@ -15,10 +15,13 @@ from tirelay.train.setnets import SetActor, SetCritic
 
 def make_actor(seeds: int, env_cfg: RelayConfig, tc: TrainConfig) -> Actor | SetActor:
     if tc.encoder == "set":
-        return SetActor(seeds, env_cfg, tc.hidden, tc.layers, tc.activation, tc.log_std_init)
-    feats = None if tc.features == "raw" else ObsFeatures(tc.features, env_cfg)
-    return Actor(seeds, env_cfg.n_uavs, env_cfg.obs_dim, tc.hidden, tc.layers, tc.activation, tc.log_std_init,
-                 tc.share_policy, features=feats)
+        actor = SetActor(seeds, env_cfg, tc.hidden, tc.layers, tc.activation, tc.log_std_init)
+    else:
+        feats = None if tc.features == "raw" else ObsFeatures(tc.features, env_cfg)
+        actor = Actor(seeds, env_cfg.n_uavs, env_cfg.obs_dim, tc.hidden, tc.layers, tc.activation,
+                      tc.log_std_init, tc.share_policy, features=feats)
+    actor.shield = tc.shield  # the zone shield is part of the policy (train/shield.py)
+    return actor
 
 
 def make_critic(seeds: int, per_agent: int, env_cfg: RelayConfig, tc: TrainConfig) -> Critic | SetCritic:

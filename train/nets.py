@@ -75,7 +75,25 @@ class PopMLP(nn.Module):
         return x
 
 
-class Actor(nn.Module):
+class GaussianPolicy(nn.Module):
+    """Diagonal Gaussian around `mean(obs)` with a state-independent `log_std` (P, 1, act_dim)."""
+
+    def sample(self, obs: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
+        """Actions (P, B, 3) drawn from the Gaussian policy with noise from `gen` (stochastic
+        evaluation; shared actors: agent-major rows as in `mean`)."""
+        mean = self.mean(obs)
+        return mean + self.log_std.exp() * torch.randn(mean.shape, generator=gen)
+
+    def log_prob(self, actions: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
+        """Gaussian log-density of (P, B, 3) actions, summed over the 3 dims -> (P, B)."""
+        return gaussian_log_prob(actions, mean, self.log_std)
+
+    def entropy(self) -> torch.Tensor:
+        """(P,) entropy of each member's Gaussian (state-independent)."""
+        return (self.log_std[:, 0, :] + 0.5 * (1.0 + LOG_2PI)).sum(-1)
+
+
+class Actor(GaussianPolicy):
     """Diagonal Gaussian policies over the normalised action box [-1, 1]^3.
 
     Independent: P = S x N members, member s*N + i is UAV i of replica s.
@@ -112,20 +130,6 @@ class Actor(nn.Module):
             else:
                 bias = torch.gather(self.agent_bias, 1, agent[..., None].expand(-1, -1, self.agent_bias.shape[2]))
         return self.mlp(obs if self.features is None else self.features.flat(obs), bias)
-
-    def sample(self, obs: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
-        """Actions (P, B, 3) drawn from the Gaussian policy with noise from `gen` (stochastic
-        evaluation; shared actors: agent-major rows as in `mean`)."""
-        mean = self.mean(obs)
-        return mean + self.log_std.exp() * torch.randn(mean.shape, generator=gen)
-
-    def log_prob(self, actions: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
-        """Gaussian log-density of (P, B, 3) actions, summed over the 3 dims -> (P, B)."""
-        return gaussian_log_prob(actions, mean, self.log_std)
-
-    def entropy(self) -> torch.Tensor:
-        """(P,) entropy of each member's Gaussian (state-independent)."""
-        return (self.log_std[:, 0, :] + 0.5 * (1.0 + LOG_2PI)).sum(-1)
 
 
 class Critic(nn.Module):

@@ -75,6 +75,15 @@ def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConf
     if payload is not None:
         learner.load_state_dict(payload["learner"])
         wall = float(payload["extra"].get("wall_s", 0.0))
+    if payload is None and tc.pretrain == "heuristic":
+        from tirelay.train.pretrain import pretrain_from_heuristic
+
+        t0 = time.perf_counter()
+        fit = pretrain_from_heuristic(learner)
+        wall += time.perf_counter() - t0
+        if progress:
+            print(f"pretrained on the heuristic (return {fit['heuristic_return']:.1f}): action MSE "
+                  f"{fit['bc_mse']:.4f}, value MSE {fit['value_mse']:.4f}", file=sys.stderr)
     log = MetricsLog(run_dir, resume_iteration=learner.iteration if resume else None, tensorboard=tc.tensorboard)
     seeds = tc.seed_list
     from tqdm import tqdm

@@ -13,15 +13,14 @@ Shapes: P population members, B rows, E entities of width w: tokens (P, B, E, w)
 
 from __future__ import annotations
 
+import math
+
 import torch
 from torch import nn
 
 from tirelay.config import RelayConfig
 from tirelay.train.features import GP_WIDTH, NFZ_WIDTH, OWN_WIDTH, UAV_WIDTH, ObsFeatures, StateFeatures
-from tirelay.train.nets import PopMLP, gaussian_log_prob
-
-LOG_2PI = 1.8378770664093453
-
+from tirelay.train.nets import GaussianPolicy, PopMLP
 
 def masked_pools(h: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
     """(P, B, E, H) embeddings, (P, B, E) mask or None -> (P, B, 2H) mean and max over the masked
@@ -49,8 +48,6 @@ class PopSetNet(nn.Module):
         self.act = torch.tanh if activation == "tanh" else torch.relu
 
     def init_member(self, p: int, gen: torch.Generator, out_gain: float) -> None:
-        import math
-
         self.ctx.init_member(p, gen, out_gain=math.sqrt(2))
         for g in self.groups:
             self.embed[g].init_member(p, gen, out_gain=math.sqrt(2))
@@ -71,7 +68,7 @@ class PopSetNet(nn.Module):
         return self.head(torch.cat(parts, -1))
 
 
-class SetActor(nn.Module):
+class SetActor(GaussianPolicy):
     """A shared Gaussian policy (P = S members, one per replica) over entity sets: the same network
     drives every UAV at any n_uavs, n_ground and obs_nfz (`for_env` re-reads the layout)."""
 
@@ -100,16 +97,6 @@ class SetActor(nn.Module):
         e = self.features.entities(obs)
         return self.net(e["own"], {"gp": e["gp"], "uav": e["uav"], "nfz": e["nfz"]},
                         {"uav": e["uav_mask"], "nfz": e["nfz_mask"]})
-
-    def sample(self, obs: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
-        mean = self.mean(obs)
-        return mean + self.log_std.exp() * torch.randn(mean.shape, generator=gen)
-
-    def log_prob(self, actions: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
-        return gaussian_log_prob(actions, mean, self.log_std)
-
-    def entropy(self) -> torch.Tensor:
-        return (self.log_std[:, 0, :] + 0.5 * (1.0 + LOG_2PI)).sum(-1)
 
 
 class SetCritic(nn.Module):

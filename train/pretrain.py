@@ -1,0 +1,129 @@
+"""Kickstarting MAPPO from the built-in heuristic (`--pretrain heuristic`).
+
+Before the first PPO iteration, the heuristic plays one episode in each of `pretrain_worlds`
+fresh worlds per replica (seeds never used for training or evaluation). The actors' means
+are regressed onto its actions (behaviour cloning, masked to live UAVs) and the critic onto
+its discounted returns, so PPO starts in the heuristic's basin of the return with a critic
+that already values it, instead of in the "cluster the UAVs" optimum that MAPPO from scratch
+settles in (docs/training.md). Everything after that is plain (Mix-Greedy) MAPPO on the
+env's own reward; the heuristic is never consulted again.
+
+The heuristic reads the world state, but every quantity it uses (own position, battery and
+time; every GP and other UAV relative to self; the zones) is in each UAV's observation, so
+a decentralised actor can represent it.
+
+Replica s's data, shuffles and losses are its own, so a population still trains each
+replica exactly as a solo run with its seed.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from tirelay.env import RelayEnv
+from tirelay.policies import HeuristicPolicy
+from tirelay.train.gae import gae
+from tirelay.train.nets import take
+
+PRETRAIN_SEED = 3_000_017  # far from training seeds, `tirelay eval`'s 1_000_003 and the eval curve's
+MINIBATCH = 4096  # rows per member per gradient step
+
+
+@torch.no_grad()
+def labelled_rollout(learner, round_: int) -> dict[str, torch.Tensor]:
+    """One episode of every pretraining world with the heuristic's action as the label at every step.
+    Round 0 acts with the heuristic; later rounds (DAgger) act with the actors' means, so the labels
+    cover the states the cloned policy reaches. Agent data (S, N, T, W, ...), world data (S, T, W)."""
+    cfg, tc = learner.env_config, learner.tc
+    S, N, W, T = tc.seeds, cfg.n_uavs, tc.pretrain_worlds, cfg.max_steps
+    env = RelayEnv(cfg, S * W, seed=[PRETRAIN_SEED + 7919 * round_ + s for s in tc.seed_list])
+    heuristic = HeuristicPolicy(cfg)
+    actor = learner.actor
+    D, Ds = env.obs_dim, env.state_dim
+    obs = torch.zeros(S, N, T, W, D)
+    act = torch.zeros(S, N, T, W, 3)
+    alive = torch.zeros(S, N, T, W, dtype=torch.bool)
+    state = torch.zeros(S, T, W, Ds)
+    reward = torch.zeros(S, T, W)
+    done = torch.zeros(S, T, W, dtype=torch.bool)
+    for t in range(T):
+        o = obs[:, :, t]
+        o.copy_(env.obs.view(S, W, N, D).transpose(1, 2))
+        alive[:, :, t] = env.alive.view(S, W, N).transpose(1, 2)
+        state[:, t] = env.state.view(S, W, Ds)
+        a = heuristic(env)
+        act[:, :, t] = ((a - learner.low) / learner.span * 2.0 - 1.0).clamp(-1.0, 1.0).view(S, W, N, 3).transpose(1, 2)
+        if round_ > 0:
+            u = actor.mean(o.reshape(actor.pop, -1, D)).view(S, N, W, 3).clamp(-1.0, 1.0)
+            a = (learner.low + (u + 1.0) * 0.5 * learner.span).transpose(1, 2).reshape(S * W, N, 3)
+        res = env.step(a)
+        reward[:, t] = res.reward.view(S, W)
+        done[:, t] = res.info["done"].view(S, W)
+    return {"obs": obs, "act": act, "alive": alive, "state": state, "reward": reward, "done": done}
+
+
+def pretrain_from_heuristic(learner) -> dict[str, float]:
+    """Behaviour-clone the heuristic into `learner`'s actors (plus pretrain_rounds - 1 DAgger rounds) and
+    fit its critic to the returns of the last round's behaviour; returns the last fit's mean squared
+    errors (normalised action units, normalised value units) and each round's mean return."""
+    tc = learner.tc
+    actor_params = [p for name, p in learner.actor.named_parameters() if name != "log_std"]
+    opt = torch.optim.Adam([{"params": actor_params}, {"params": list(learner.critic.parameters())}],
+                           lr=tc.pretrain_lr, eps=tc.adam_eps)
+    rounds, fit = [], {}
+    agg: dict[str, torch.Tensor] = {}
+    for r in range(tc.pretrain_rounds):
+        data = labelled_rollout(learner, r)
+        rounds.append(float(data["reward"].sum(1).mean()))
+        for k in ("obs", "act", "alive"):  # DAgger aggregates the labelled states of every round
+            agg[k] = data[k] if k not in agg else torch.cat([agg[k], data[k]], dim=2)
+        fit = _fit(learner, opt, agg, data)
+    fit["round_returns"] = rounds
+    fit["heuristic_return"] = rounds[0]
+    return fit
+
+
+def _fit(learner, opt, agg: dict[str, torch.Tensor], last: dict[str, torch.Tensor]) -> dict[str, float]:
+    """pretrain_epochs passes: actors on every labelled state so far, critics on the last round's returns."""
+    tc, S, C = learner.tc, learner.S, learner.C
+    T, W = last["reward"].shape[1:]
+    zeros = torch.zeros_like(last["reward"])
+    _, ret = gae(last["reward"], zeros, zeros, last["done"], tc.gamma, 1.0)  # Monte-Carlo returns (S, T, W)
+    vn = learner.value_norm
+    ret_c = ret[:, None].expand(S, C, T, W).reshape(S * C, -1)
+    vn.update(ret_c)
+    target_v = vn.normalize(ret_c)
+
+    actor, critic = learner.actor, learner.critic
+    Pa = actor.pop
+    obs = agg["obs"].reshape(Pa, -1, agg["obs"].shape[-1])
+    act = agg["act"].reshape(Pa, -1, 3)
+    mask = agg["alive"].reshape(Pa, -1).float()
+    rows = agg["obs"].shape[2] * W  # actor rows per agent
+    state = last["state"].reshape(S, T * W, -1)
+    n_mb = max(1, rows // MINIBATCH)
+    bc = vloss = torch.zeros(())
+    for _ in range(tc.pretrain_epochs):
+        perm_a = _perm(learner, obs.shape[1])
+        perm_c = _perm(learner, state.shape[1], critic=True)
+        for mb_a, mb_c in zip(torch.tensor_split(perm_a, n_mb, dim=1), torch.tensor_split(perm_c, n_mb, dim=1)):
+            m = take(mask, mb_a)
+            agent = (mb_a // rows) if actor.shared else None
+            err = ((actor.mean(take(obs, mb_a), agent) - take(act, mb_a)) ** 2).sum(-1)
+            bc = (err * m).sum(1) / m.sum(1).clamp_min(1.0)  # (P_a,) per-member means
+            x = take(state, mb_c)
+            if C > 1:
+                x = x[:, None].expand(-1, C, -1, -1).reshape(-1, x.shape[1], x.shape[2])
+            vloss = ((critic(x) - take(target_v, mb_c.repeat_interleave(C, 0))) ** 2).mean(1)
+            opt.zero_grad(set_to_none=True)
+            (bc.sum() + vloss.sum()).backward()
+            opt.step()
+    return {"bc_mse": float(bc.detach().mean()), "value_mse": float(vloss.detach().mean())}
+
+
+def _perm(learner, rows: int, critic: bool = False) -> torch.Tensor:
+    """Per-replica shuffles of `rows` (each from the replica's generator), one row per population member."""
+    perm = torch.stack([torch.randperm(rows, generator=g) for g in learner.gens])
+    if not critic and not learner.actor.shared:
+        perm = perm.repeat_interleave(learner.N, 0)
+    return perm  # critics: (S, rows); the C critics of a replica read the same rows
