@@ -93,3 +93,15 @@ def test_bench_train_reports_the_time_split(tmp_path, capsys):
         assert r["world_steps_per_s"] > 0
         assert abs(sum(r["share"].values()) - 1.0) < 0.05  # env + policy + update is the whole iteration
     assert "rollout policy" in capsys.readouterr().out
+
+
+def test_a_preset_sits_under_explicit_flags(tmp_path):
+    out = tmp_path / "strong"
+    argv = ["train", "--preset", "strong", "--algo", "mixgreedy", "--lr", "3e-4", "--steps", "50", "--out", str(out),
+            "--pretrain-worlds", "4", "--pretrain-epochs", "1", *TINY, *SMALL]
+    assert main(argv) == 0
+    tc = TrainConfig.from_dict(read_run_config(out / "config.toml")[1])
+    assert (tc.algo, tc.lr) == ("mixgreedy", 3e-4)  # the flags win
+    assert (tc.features, tc.pretrain, tc.shield, tc.critic_lr, tc.log_std_init) == ("rich", "heuristic", True, 1e-3, -1.0)
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["train", "--preset", "nope", "--out", str(tmp_path / "x")])
