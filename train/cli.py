@@ -75,7 +75,7 @@ def register(sub, bench_sub) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="run folder (must be empty or absent unless --resume)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its last checkpoint (only --steps, --checkpoint-every, "
-                        "--tensorboard and --threads may change)")
+                        "--tensorboard, --threads, --eval-every and --eval-worlds may change)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.add_argument("--preset", default="default", choices=sorted(PRESETS),
                    help="a named recipe of train fields, below --config and explicit flags: 'strong' (MAPPO on rich "
