@@ -34,7 +34,7 @@ def test_shaping_adds_gamma_phi_next_minus_phi_and_telescopes_over_an_episode():
     phi_end = distance_potential(learner.final_state[:, -1], ENV)
     assert bool(learner.truncated[:, -1].all())
     torch.testing.assert_close(extra.sum(1), 3.0 * (phi_end - phi0), atol=1e-4, rtol=1e-4)
-    assert Learner(ENV, TrainConfig(**BASE))._shaped_reward() is not None
+    assert float(extra.abs().max()) > 1e-3  # the UAVs moved, so the potential changed
 
 
 def test_no_shaping_leaves_the_reward_as_is():

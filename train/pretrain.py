@@ -2,10 +2,12 @@
 
 Before the first PPO iteration, the heuristic plays one episode in each of `pretrain_worlds`
 fresh worlds per replica (seeds never used for training or evaluation). The actors' means
-are regressed onto its actions (behaviour cloning, masked to live UAVs) and the critic onto
-its discounted returns, so PPO starts in the heuristic's basin of the return with a critic
-that already values it, instead of in the "cluster the UAVs" optimum that MAPPO from scratch
-settles in (docs/training.md). Everything after that is plain (Mix-Greedy) MAPPO on the
+are regressed onto its actions (behaviour cloning, masked to live UAVs). Each further round
+(`pretrain_rounds`, DAgger) plays the clone, labels the states it reaches with the
+heuristic's actions and refits on everything so far; the critic is fit to the discounted
+returns of the last round's behaviour. So PPO starts in the heuristic's basin of the return
+with a critic that already values it, instead of in the "cluster the UAVs" optimum that
+MAPPO from scratch settles in (docs/strong-recipe.md). Everything after that is plain (Mix-Greedy) MAPPO on the
 env's own reward; the heuristic is never consulted again.
 
 The heuristic reads the world state, but every quantity it uses (own position, battery and
