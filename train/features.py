@@ -49,15 +49,22 @@ class Geometry:
         return ((p - self.p_lo) / self.p_span).clamp(-0.5, 1.5)
 
 
-class ObsFeatures:
-    """Actor inputs of one env config: `flat(obs)` for MLPs, `entities(obs)` for set encoders."""
+class _Features:
+    """Shared set-up: the kind, the env config, its segment layout and link-budget helpers."""
 
-    def __init__(self, kind: str, cfg: RelayConfig) -> None:
+    def __init__(self, kind: str, cfg: RelayConfig, segments) -> None:
         if kind not in FEATURES:
             raise ValueError(f"features must be one of {FEATURES}, got {kind!r}")
         self.kind, self.cfg = kind, cfg
-        self.seg = obs_segments(cfg)
+        self.seg = segments(cfg)
         self.geo = Geometry(cfg)
+
+
+class ObsFeatures(_Features):
+    """Actor inputs of one env config: `flat(obs)` for MLPs, `entities(obs)` for set encoders."""
+
+    def __init__(self, kind: str, cfg: RelayConfig) -> None:
+        super().__init__(kind, cfg, obs_segments)
         n, m, z = cfg.n_uavs, cfg.n_ground, cfg.obs_nfz
         self.dim = cfg.obs_dim if kind == "raw" else OWN_WIDTH + m * GP_WIDTH + (n - 1) * UAV_WIDTH + z * NFZ_WIDTH
 
@@ -106,17 +113,13 @@ class ObsFeatures:
                           e["nfz"].reshape(*lead, -1)], -1)
 
 
-class StateFeatures:
+class StateFeatures(_Features):
     """Critic inputs: the raw state, plus ('rich') each GP's distance to its nearest live UAV and
     the power that link needs, each UAV pair's distance and each UAV's distance to the nearest
     zone edge (negative inside)."""
 
     def __init__(self, kind: str, cfg: RelayConfig) -> None:
-        if kind not in FEATURES:
-            raise ValueError(f"features must be one of {FEATURES}, got {kind!r}")
-        self.kind, self.cfg = kind, cfg
-        self.seg = state_segments(cfg)
-        self.geo = Geometry(cfg)
+        super().__init__(kind, cfg, state_segments)
         n, m = cfg.n_uavs, cfg.n_ground
         self.iu = torch.triu_indices(n, n, 1)
         self.dim = cfg.state_dim + (0 if kind == "raw" else 2 * m + self.iu.shape[1] + n)
