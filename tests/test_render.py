@@ -247,10 +247,10 @@ def test_bad_render_arguments_are_reported(argv, message, capsys):
     assert message in capsys.readouterr().err
 
 
-def test_checkpoint_without_trainer_is_a_clear_error(tmp_path, capsys, monkeypatch):
-    monkeypatch.setitem(sys.modules, "tirelay.train.checkpoint", None)  # as if not written yet
+def test_a_missing_checkpoint_is_one_line(tmp_path, capsys):
     assert main(["render", "--checkpoint", str(tmp_path / "p.pt")]) == 2
-    assert "--checkpoint needs the trainer (tirelay.train.checkpoint), not available" in capsys.readouterr().err
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1] == f"tirelay render: error: checkpoint not found: {tmp_path / 'p.pt'}"
 
 
 def test_checkpoint_policy_runs_on_its_own_config(tmp_path, monkeypatch):

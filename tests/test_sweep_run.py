@@ -7,6 +7,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import re
 import shutil
 import signal
 import socket
@@ -163,6 +164,42 @@ def test_kill_9_then_rerun_skips_finished_runs_and_resumes_the_rest(sweep_file, 
         assert evaluation(out, name) == evaluation(ref, name)
     again = run_sweep(sweep_file, out)  # a third time: nothing left to do
     assert "[start]" not in again.stdout and again.returncode == 0
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_ctrl_c_or_sigterm_stops_the_workers_at_a_checkpoint_and_a_rerun_resumes(sig, sweep_file, finished, tmp_path):
+    out = tmp_path / "tiny"
+    # its own session, as a shell gives a foreground job: Ctrl-C goes to the whole group
+    proc = subprocess.Popen(sweep_cmd(sweep_file, out), env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    ckpt = out / SECOND / "checkpoint.pt"
+    deadline = time.monotonic() + 120
+    while not ckpt.exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.02)
+    assert ckpt.exists() and proc.poll() is None, "the signal came too late"
+    if sig == signal.SIGINT:
+        os.killpg(proc.pid, sig)  # a terminal's Ctrl-C: the workers, in sessions of their own, get it once
+    else:
+        proc.send_signal(sig)  # a process manager's SIGTERM to the sweep alone
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + sig, stdout + stderr
+    assert "Traceback" not in stderr
+    assert stderr.strip().splitlines()[-1] == (
+        f"tirelay sweep: interrupted: 1 running run(s) stopped at a checkpoint ({SECOND}); finished runs are kept "
+        f"in {out}/; rerun the same command to resume")
+    assert _lock_is_free(out, SECOND)  # the worker is gone, not orphaned
+    log = (out / "logs" / f"{SECOND}.log").read_text()
+    assert "Traceback" not in log
+    assert re.search(rf"tirelay sweep-run: run {re.escape(SECOND)} stopped (at iteration \d+ \([\d,]+ world-steps\)|"
+                     r"after the last iteration \(the run is complete\)); rerunning the sweep resumes it\n", log), log
+    assert not (out / SECOND / "result.json").exists()
+
+    res = run_sweep(sweep_file, out)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert f"[start] {FIRST}" not in res.stdout and "resuming from" in (out / "logs" / f"{SECOND}.log").read_text()
+    ref, _ = finished
+    assert metrics_without_timing(out, SECOND) == metrics_without_timing(ref, SECOND)
+    assert evaluation(out, SECOND) == evaluation(ref, SECOND)
 
 
 def test_a_rerun_into_a_folder_of_another_budget_is_refused(sweep_file, finished, tmp_path):

@@ -61,7 +61,7 @@ def test_resume_refuses_to_change_what_defines_the_run(uninterrupted):
 def test_a_corrupt_checkpoint_gives_a_clear_error(tmp_path, content):
     bad = tmp_path / "checkpoint.pt"
     bad.write_bytes(content)
-    with pytest.raises(CheckpointError, match="not a readable tirelay checkpoint"):
+    with pytest.raises(CheckpointError, match="not a tirelay checkpoint: corrupt"):
         load_checkpoint(bad)
 
 
@@ -70,7 +70,7 @@ def test_a_truncated_or_foreign_checkpoint_gives_a_clear_error(tmp_path, uninter
     data = (full_dir / "checkpoint.pt").read_bytes()
     cut = tmp_path / "cut.pt"
     cut.write_bytes(data[: len(data) // 2])
-    with pytest.raises(CheckpointError, match="not a readable tirelay checkpoint"):
+    with pytest.raises(CheckpointError, match="not a tirelay checkpoint: corrupt"):
         load_checkpoint(cut)
     foreign = tmp_path / "foreign.pt"
     torch.save({"model": torch.zeros(3)}, foreign)
@@ -85,7 +85,7 @@ def test_the_cli_reports_a_corrupt_checkpoint_without_a_traceback(tmp_path, caps
     bad.write_bytes(b"\x00" * 100)
     assert main(["eval", "--checkpoint", str(bad), "--episodes", "4"]) == 2
     err = capsys.readouterr().err
-    assert "not a readable tirelay checkpoint" in err and "Traceback" not in err
+    assert "not a tirelay checkpoint" in err and "Traceback" not in err
 
 
 def test_load_policy_acts_under_other_nfz_counts(uninterrupted):

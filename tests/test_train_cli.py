@@ -7,7 +7,8 @@ import json
 import pytest
 
 from tirelay.cli import build_parser, main
-from tirelay.train.config import TrainConfig, field_docs, read_run_config
+from tirelay.config import field_docs
+from tirelay.train.config import TrainConfig, read_run_config
 
 SMALL = ["--set", "n_uavs=2", "--set", "n_ground=3", "--set", "max_steps=10"]
 TINY = ["--worlds", "8", "--rollout-steps", "5", "--epochs", "1", "--hidden", "8", "--no-progress"]

@@ -47,7 +47,8 @@ def measure(env, actions: torch.Tensor, seconds: float, min_steps: int = 3) -> t
 
 
 def cmd_bench_env(args: argparse.Namespace, config: RelayConfig) -> int:
-    from tirelay.commands import _write_json, format_table
+    from tirelay.cli.options import write_json
+    from tirelay.tables import format_table
     from tirelay.env import RelayEnv
     from tirelay.reference import ReferenceEnv
 
@@ -71,5 +72,5 @@ def cmd_bench_env(args: argparse.Namespace, config: RelayConfig) -> int:
           f"{config.n_uavs} UAVs, {config.n_ground} GPs, {config.n_nfz} NFZs, fixed random actions")
     print(f"machine: {machine['cpu']}, {machine['cores']} cores, Taichi threads {machine['taichi_threads']}")
     print(format_table(["worlds", "Taichi world-steps/s", "Taichi steps/s", "NumPy ref world-steps/s", "speed-up"], rows))
-    _write_json(args.json, {"machine": machine, "config": config.to_dict(), "results": results})
+    write_json(args.json, {"machine": machine, "config": config.to_dict(), "results": results})
     return 0

@@ -7,22 +7,9 @@ import math
 
 import numpy as np
 
+from tirelay.cli.options import write_json
 from tirelay.config import RelayConfig
-from tirelay.rollout import EPISODE_METRICS
-
-
-def format_table(header: list[str], rows: list[list[str]]) -> str:
-    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows)]
-    line = lambda r: "  ".join(str(x).rjust(w) for x, w in zip(r, widths))  # noqa: E731
-    return "\n".join([line(header), line(["-" * w for w in widths]), *(line(r) for r in rows)])
-
-
-def _metrics_table(summaries: dict[str, dict]) -> str:
-    names = list(summaries)
-    rows = []
-    for m in EPISODE_METRICS:
-        rows.append([m] + [f"{summaries[n][m]['mean']:.3f} ± {summaries[n][m]['ci95']:.3f}" for n in names])
-    return format_table(["metric (per episode; terms per step)"] + names, rows)
+from tirelay.tables import format_table, metrics_table
 
 
 def evaluate_policy(config: RelayConfig, policy_name: str, worlds: int, steps: int, seed: int, progress=False):
@@ -35,8 +22,6 @@ def evaluate_policy(config: RelayConfig, policy_name: str, worlds: int, steps: i
 
 
 def cmd_rollout(args: argparse.Namespace, config: RelayConfig) -> int:
-    if args.worlds < 1 or args.steps < 1:
-        raise ValueError(f"--worlds and --steps must be >= 1, got {args.worlds} and {args.steps}")
     stats = evaluate_policy(config, args.policy, args.worlds, args.steps, args.seed, progress=True)
     if stats.episodes == 0:
         print(f"no episode finished within {args.steps} steps (max_steps={config.max_steps}); run longer")
@@ -44,8 +29,8 @@ def cmd_rollout(args: argparse.Namespace, config: RelayConfig) -> int:
     summary = stats.summary()
     print(f"policy {args.policy}: {stats.episodes} episodes over {args.worlds} worlds "
           f"(mean ± 95% CI half-width)")
-    print(_metrics_table({args.policy: summary}))
-    _write_json(args.json, {"policy": args.policy, "worlds": args.worlds, "steps": args.steps,
+    print(metrics_table({args.policy: summary}))
+    write_json(args.json, {"policy": args.policy, "worlds": args.worlds, "steps": args.steps,
                             "seed": args.seed, "config": config.to_dict(), "metrics": summary})
     return 0
 
@@ -82,7 +67,7 @@ def cmd_calibrate(args: argparse.Namespace, config: RelayConfig) -> int:
     for name in ("random", "hover", "heuristic"):
         summaries[name] = evaluate_policy(config, name, args.worlds, config.max_steps, args.seed).summary()
     print(f"built-in policies, one episode in each of {args.worlds} worlds (mean ± 95% CI half-width)")
-    print(_metrics_table(summaries))
+    print(metrics_table(summaries))
     ret = {n: summaries[n]["return"] for n in summaries}
     best_floor = max(ret["random"]["mean"], ret["hover"]["mean"])
     lead = ret["heuristic"]["mean"] - best_floor
@@ -90,13 +75,7 @@ def cmd_calibrate(args: argparse.Namespace, config: RelayConfig) -> int:
     print()
     print(f"heuristic leads the better of random/hover by {lead:.1f} return "
           f"({100 * lead / abs(best_floor):.0f}%): {'not degenerate' if ok else 'WARNING: heuristic does not clearly win'}")
-    _write_json(args.json, {"config": config.to_dict(), "link_probability": {
+    write_json(args.json, {"config": config.to_dict(), "link_probability": {
         "powers_dbm": powers, "distances_m": dists, "air_ground": curves},
         "policies": summaries, "heuristic_lead": lead, "heuristic_clearly_wins": bool(ok)})
     return 0 if ok else 1
-
-
-def _write_json(path, payload):
-    from tirelay.cli import _write_json as write
-
-    write(path, payload)

@@ -10,6 +10,7 @@ import dataclasses
 import math
 import sys
 from dataclasses import dataclass, fields
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +18,40 @@ if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover
     import tomli as tomllib
+
+def unknown_fields_error(cls_name: str, unknown, known) -> ValueError:
+    """One line for misspelt field names: the closest known names, and where the list is."""
+    import difflib
+
+    parts = []
+    for name in sorted(unknown):
+        close = difflib.get_close_matches(name, sorted(known), n=3, cutoff=0.6)
+        parts.append(f"{name!r}" + (f" (did you mean {' or '.join(close)}?)" if close else ""))
+    return ValueError(f"unknown {cls_name} field {', '.join(parts)}; `tirelay config fields` lists them all")
+
+
+@lru_cache(maxsize=None)
+def field_docs(cls: type) -> dict[str, str]:
+    """The docstring under each dataclass field (the CLI's help texts and `tirelay config fields`)."""
+    import ast
+    import inspect
+    import textwrap
+
+    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    body = tree.body[0].body
+    docs = {}
+    for a, b in zip(body, body[1:]):
+        if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant) \
+                and isinstance(b.value.value, str):
+            docs[a.target.id] = " ".join(b.value.value.split())
+    return docs
+
+
+def config_field_rows(cls: type) -> list[list[str]]:
+    """[name, default, meaning] per field of a config dataclass."""
+    docs, default = field_docs(cls), cls()
+    return [[f.name, repr(getattr(default, f.name)), docs.get(f.name, "")] for f in fields(cls)]
+
 
 # Kernel limits: per-world scratch (links, components, NFZ selection) is sized for these.
 MAX_UAVS = 16
@@ -81,6 +116,7 @@ class RelayConfig:
 
     # --- communication (MODEL §5) ---
     freq_ghz: float = 2.4
+    """Carrier frequency of the free-space path loss (MODEL §5)."""
     sigma_ag_db: float = 6.0
     """Log-normal shadowing std, air-ground links."""
     sigma_aa_db: float = 3.0
@@ -106,20 +142,31 @@ class RelayConfig:
 
     # --- reward (MODEL §7) ---
     d_safe_ag_m: float = 100.0
+    """R_dist is 1 when the mean GP-to-nearest-UAV distance is at most this (MODEL §7)."""
     d_max_ag_m: float = 3000.0
+    """R_dist is 0 when that mean distance is at least this."""
     explore_cells: int = 20
     """The explore grid is explore_cells x explore_cells per world (1..64)."""
     hover_eps: float = 0.001
     """A UAV that moves less than this (map units) is hovering."""
     d_safe_uu_m: float = 200.0
+    """A UAV pair closer than this scores -1 in R_uav (too close)."""
     d_max_uu_m: float = 4000.0
+    """A UAV pair farther than this scores -0.5 in R_uav (too far)."""
     w_dist: float = 1.0
+    """Weight of R_dist in the reward."""
     w_comm: float = 2.0
+    """Weight of R_comm (best link probability per GP)."""
     w_explore: float = 0.5
+    """Weight of R_explore (visits of rarely visited explore cells)."""
     w_energy: float = 0.5
+    """Weight of the energy penalty P_energy."""
     w_nfz: float = 2.0
+    """Weight of the no-fly-zone penalty P_nfz."""
     w_hover: float = 0.2
+    """Weight of the hovering penalty P_hover."""
     w_uav: float = 0.5
+    """Weight of R_uav (UAV pairs spaced to keep a link)."""
 
     # --- observations (MODEL §9) ---
     obs_nfz: int = 4
@@ -236,7 +283,7 @@ class RelayConfig:
         known = {f.name for f in fields(self)}
         unknown = sorted(set(changes) - known)
         if unknown:
-            raise ValueError(f"unknown RelayConfig field(s) {unknown}; known fields: {sorted(known)}")
+            raise unknown_fields_error("RelayConfig", unknown, known)
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:

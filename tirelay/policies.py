@@ -13,8 +13,7 @@ import math
 import torch
 
 from tirelay.config import RelayConfig
-
-POLICIES = ("random", "hover", "heuristic")
+from tirelay.types import POLICIES
 
 
 class RandomPolicy:

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
-import torch
+if TYPE_CHECKING:  # annotations only: importing tirelay (and `tirelay --help`) must not load torch
+    import torch
+
+# The built-in policies (tirelay.policies), by name.
+POLICIES = ("random", "hover", "heuristic")
 
 # The seven reward terms, unweighted, in the order used everywhere (MODEL §7).
 TERM_NAMES = ("r_dist", "r_comm", "r_explore", "p_energy", "p_nfz", "p_hover", "r_uav")

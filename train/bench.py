@@ -66,7 +66,7 @@ def bench_train(env_cfg: RelayConfig, algo: str, seeds: int, preset: str, iterat
 
 
 def format_bench(results: list[dict]) -> str:
-    from tirelay.commands import format_table
+    from tirelay.tables import format_table
 
     rows = []
     for r in results:

@@ -54,10 +54,14 @@ def load_checkpoint(path: str | Path) -> dict:
     p = resolve_checkpoint_path(path)
     try:
         payload = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as e:  # torch raises many types for truncated/foreign files
-        first = str(e).strip().splitlines()[0] if str(e).strip() else ""
-        raise CheckpointError(f"{p} is not a readable tirelay checkpoint (corrupt, truncated or not a torch "
-                              f"file): {type(e).__name__}: {first[:200]}") from None
+    except Exception as e:  # torch raises many types for truncated/foreign files; its text is not ours to show
+        with open(p, "rb") as f:
+            zipped = f.read(4) == b"PK\x03\x04"  # torch.save writes a zip archive
+        why = ("it holds Python objects that a safe load (weights_only=True) refuses, e.g. a whole pickled "
+               "model" if zipped and "weights" in str(e).lower()
+               else f"corrupt, truncated or not a torch file ({type(e).__name__})")
+        raise CheckpointError(f"{p} is not a tirelay checkpoint: {why}; give the checkpoint.pt (or the run "
+                              "folder) that `tirelay train` wrote") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         what = sorted(payload)[:8] if isinstance(payload, dict) else type(payload).__name__
         raise CheckpointError(f"{p} is a torch file but not a tirelay training checkpoint (found {what})")

@@ -7,18 +7,14 @@ values under `[train]` next to the env's `[env]`.
 
 from __future__ import annotations
 
-import ast
 import dataclasses
-import inspect
 import math
 import sys
-import textwrap
 from dataclasses import dataclass, fields
-from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from tirelay.config import RelayConfig
+from tirelay.config import RelayConfig, unknown_fields_error
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -316,7 +312,7 @@ class TrainConfig:
     def replace(self, **changes: Any) -> "TrainConfig":
         unknown = sorted(set(changes) - set(FIELD_KINDS))
         if unknown:
-            raise ValueError(f"unknown TrainConfig field(s) {unknown}; known fields: {sorted(FIELD_KINDS)}")
+            raise unknown_fields_error("TrainConfig", unknown, FIELD_KINDS)
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
@@ -326,7 +322,7 @@ class TrainConfig:
     def from_dict(cls, data: dict[str, Any]) -> "TrainConfig":
         unknown = sorted(set(data) - set(FIELD_KINDS))
         if unknown:
-            raise ValueError(f"unknown TrainConfig field(s) {unknown}; known fields: {sorted(FIELD_KINDS)}")
+            raise unknown_fields_error("TrainConfig", unknown, FIELD_KINDS)
         data = {k: float(v) if FIELD_KINDS[k] is float and isinstance(v, int) and not isinstance(v, bool) else v
                 for k, v in data.items()}
         return cls(**data)
@@ -335,19 +331,6 @@ class TrainConfig:
 FIELD_KINDS = {f.name: {"int": int, "float": float, "bool": bool, "str": str, "float | None": float,
                                 "str | None": str}[f.type]
                for f in fields(TrainConfig)}
-
-
-@lru_cache(maxsize=None)
-def field_docs(cls: type = TrainConfig) -> dict[str, str]:
-    """The docstring under each dataclass field (they are the CLI's help texts)."""
-    tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
-    body = tree.body[0].body
-    docs = {}
-    for a, b in zip(body, body[1:]):
-        if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant) \
-                and isinstance(b.value.value, str):
-            docs[a.target.id] = " ".join(b.value.value.split())
-    return docs
 
 
 # ------------------------------------------------------------------ TOML

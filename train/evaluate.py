@@ -12,7 +12,7 @@ from __future__ import annotations
 import torch
 
 from tirelay.config import RelayConfig
-from tirelay.rollout import EPISODE_METRICS, EpisodeCollector, EpisodeStats
+from tirelay.rollout import EpisodeCollector, EpisodeStats
 from tirelay.train.stats import mean_ci
 
 EVAL_SEED = 1_000_003  # far from training seeds (seed .. seed + S - 1); training refuses nothing, eval checks
@@ -53,15 +53,6 @@ def evaluate(config: RelayConfig, make_policy, episodes: int, seed: int = EVAL_S
         left -= n
         batch += 1
     return collector.stats()
-
-
-def metrics_table(summaries: dict[str, dict]) -> str:
-    from tirelay.commands import format_table
-
-    names = list(summaries)
-    rows = [[m] + [f"{summaries[n][m]['mean']:.3f} ± {summaries[n][m]['ci95']:.3f}" for n in names]
-            for m in EPISODE_METRICS]
-    return format_table(["metric (per episode; terms per step)"] + names, rows)
 
 
 def across_replicas(per_replica: dict[str, dict]) -> dict[str, dict[str, float]]:

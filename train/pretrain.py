@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import torch
 
+from tirelay import interrupts
 from tirelay.env import RelayEnv
 from tirelay.policies import HeuristicPolicy
 from tirelay.train.gae import gae
@@ -49,6 +50,7 @@ def labelled_rollout(learner, round_: int) -> dict[str, torch.Tensor]:
     reward = torch.zeros(S, T, W)
     done = torch.zeros(S, T, W, dtype=torch.bool)
     for t in range(T):
+        interrupts.raise_if_requested()  # Ctrl-C: abandon pretraining (the run has no checkpoint yet)
         o = obs[:, :, t]
         o.copy_(env.obs.view(S, W, N, D).transpose(1, 2))
         alive[:, :, t] = env.alive.view(S, W, N).transpose(1, 2)
@@ -106,6 +108,7 @@ def _fit(learner, opt, agg: dict[str, torch.Tensor], last: dict[str, torch.Tenso
     n_mb = max(1, rows // MINIBATCH)
     bc = vloss = torch.zeros(())
     for _ in range(tc.pretrain_epochs):
+        interrupts.raise_if_requested()
         perm_a = _perm(learner, obs.shape[1])
         perm_c = _perm(learner, state.shape[1], critic=True)
         for mb_a, mb_c in zip(torch.tensor_split(perm_a, n_mb, dim=1), torch.tensor_split(perm_c, n_mb, dim=1)):

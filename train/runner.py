@@ -1,7 +1,14 @@
 """A training run in a folder: config.toml, metrics.csv, checkpoint.pt, learning_curve.png.
 
 `train()` refuses a non-empty folder unless resuming; resuming loads the last checkpoint
-(written only at iteration boundaries) and continues exactly where it left off.
+(written only at iteration boundaries) and continues exactly where it left off. A folder
+stopped before its first checkpoint holds only config.toml (and metrics.csv): resuming it
+starts that run again from the beginning with the saved config. Nothing is ever deleted.
+
+Ctrl-C or SIGTERM (tirelay.interrupts) are requests polled at safe points: before the first
+iteration (building, compiling, pretraining) the work is abandoned at the next one; from
+then on the current iteration finishes, the checkpoint, metrics row and learning curve are
+written, and `Interrupted` says how to continue.
 """
 
 from __future__ import annotations
@@ -11,11 +18,12 @@ import sys
 import time
 from pathlib import Path
 
+from tirelay import interrupts
 from tirelay.config import RelayConfig
 from tirelay.io import atomic_write_text
 from tirelay.train.algos import make_learner
 from tirelay.train.checkpoint import CHECKPOINT_NAME, configs_of, load_checkpoint, save_checkpoint
-from tirelay.train.config import TrainConfig, run_config_toml
+from tirelay.train.config import TrainConfig, read_run_config, run_config_toml
 from tirelay.train.eval_curve import EvalCurve
 from tirelay.train.learner import Learner
 from tirelay.train.logger import MetricsLog, plot_learning_curve
@@ -32,14 +40,21 @@ def set_threads(threads: int) -> None:
         torch.set_num_threads(threads)
 
 
-def prepare_resume(run_dir: Path, changes: dict, env_changes: bool) -> tuple[RelayConfig, TrainConfig, dict]:
-    """Configs of the run to resume, with the allowed `changes` applied; clear errors otherwise."""
-    ckpt = Path(run_dir) / CHECKPOINT_NAME
-    if not ckpt.exists():
-        raise FileNotFoundError(f"nothing to resume in {run_dir}: no {CHECKPOINT_NAME} "
+def prepare_resume(run_dir: Path, changes: dict, env_changes: bool) -> tuple[RelayConfig, TrainConfig, dict | None]:
+    """Configs of the run to resume, with the allowed `changes` applied, and its checkpoint's
+    payload (None: the run stopped before its first checkpoint and starts again from its
+    saved config.toml); clear errors otherwise."""
+    ckpt, saved = Path(run_dir) / CHECKPOINT_NAME, Path(run_dir) / "config.toml"
+    if ckpt.exists():
+        payload = load_checkpoint(ckpt)
+        env_cfg, tc = configs_of(payload)
+    elif saved.exists():
+        payload = None
+        env_cfg, table = read_run_config(saved)
+        tc = TrainConfig.from_dict(table)
+    else:
+        raise FileNotFoundError(f"nothing to resume in {run_dir}: no {CHECKPOINT_NAME} and no config.toml "
                                 "(start a new run without --resume)")
-    payload = load_checkpoint(ckpt)
-    env_cfg, tc = configs_of(payload)
     if env_changes:
         raise ValueError("--config/--set cannot change a resumed run's env; it continues with the env in "
                          f"{run_dir / 'config.toml'}")
@@ -56,21 +71,40 @@ def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConf
           resume: bool = False, resume_changes: dict | None = None, env_changes: bool = False,
           progress: bool = True, stop_after: int | None = None) -> Learner:
     """Train in `run_dir`. `stop_after` (tests): return after that many iterations of this call,
-    as if the process had been killed there (no final checkpoint or plot)."""
+    as if the process had been killed there (no final checkpoint or plot). Raises
+    `tirelay.interrupts.Interrupted` on Ctrl-C / SIGTERM, after keeping what can be kept."""
     run_dir = Path(run_dir)
+    with interrupts.handling(), interrupts.deferred():
+        try:
+            return _train(run_dir, env_cfg, tc, resume, resume_changes, env_changes, progress, stop_after)
+        except interrupts.Interrupted as e:
+            if not e.message:
+                e.where = "before its first checkpoint"
+                e.message = (f"interrupted before the first checkpoint of {run_dir}; start it again with: "
+                             f"tirelay train --out {run_dir} --resume" if (run_dir / "config.toml").exists()
+                             else "interrupted before the run folder was written; run the same command again")
+            raise
+
+
+def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, progress, stop_after) -> Learner:
+    payload = None
     if resume:
         env_cfg, tc, payload = prepare_resume(run_dir, resume_changes or {}, env_changes)
+        if payload is None and progress:
+            print(f"{run_dir} stopped before its first checkpoint: starting that run again from the beginning "
+                  "with its config.toml", file=sys.stderr)
     else:
         if run_dir.exists() and any(run_dir.iterdir()):
             held = ", ".join(sorted(p.name for p in run_dir.iterdir())[:5])
             raise ValueError(f"run folder {run_dir} is not empty (holds {held}); pass --resume to continue "
                              "that run, or choose another --out")
         run_dir.mkdir(parents=True, exist_ok=True)
-        payload = None
     atomic_write_text(run_dir / "config.toml", run_config_toml(env_cfg, tc))
+    interrupts.raise_if_requested()
 
     set_threads(tc.threads)
     learner = make_learner(env_cfg, tc)  # MAPPO's Learner, MADDPG or MASAC
+    interrupts.raise_if_requested()
     wall = 0.0
     if payload is not None:
         learner.load_state_dict(payload["learner"])
@@ -84,7 +118,9 @@ def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConf
         if progress:
             print(f"pretrained on the heuristic (return {fit['heuristic_return']:.1f}): action MSE "
                   f"{fit['bc_mse']:.4f}, value MSE {fit['value_mse']:.4f}", file=sys.stderr)
-    log = MetricsLog(run_dir, resume_iteration=learner.iteration if resume else None, tensorboard=tc.tensorboard)
+    interrupts.raise_if_requested()
+    log = MetricsLog(run_dir, resume_iteration=learner.iteration if payload is not None else None,
+                     tensorboard=tc.tensorboard)
     seeds = tc.seed_list
     from tqdm import tqdm
 
@@ -96,33 +132,42 @@ def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConf
     saved_at = None  # iteration of the last checkpoint written by this call
     last_return = math.nan
     try:
-        while learner.env_steps < tc.steps:
-            t0 = time.perf_counter()
-            m = learner.iterate()
-            dt = time.perf_counter() - t0
-            wall += dt
-            sps = tc.seeds * tc.iteration_steps / dt
-            if tc.eval_every and (learner.iteration % tc.eval_every == 0 or learner.env_steps >= tc.steps):
-                t1 = time.perf_counter()
-                m.update(curve(learner))
-                wall += time.perf_counter() - t1
-            metrics = {k: [float(x) for x in v.tolist()] for k, v in m.items()}
-            log.write(learner.iteration, seeds, learner.env_steps, wall, sps, metrics)
-            finished = [r for r in metrics["return_mean"] if not math.isnan(r)]
-            if finished:
-                last_return = sum(finished) / len(finished)
-            bar.update(min(learner.env_steps, tc.steps) - bar.n)
-            bar.set_postfix(sps=f"{sps:,.0f}", ret=f"{last_return:.1f}", eps=f"{metrics['eps'][0]:.3f}")
-            if learner.iteration % tc.checkpoint_every == 0:
+        with interrupts.deferred():  # a signal stops the loop at the next iteration boundary
+            while learner.env_steps < tc.steps and not interrupts.requested():
+                t0 = time.perf_counter()
+                m = learner.iterate()
+                dt = time.perf_counter() - t0
+                wall += dt
+                sps = tc.seeds * tc.iteration_steps / dt
+                if tc.eval_every and (learner.iteration % tc.eval_every == 0 or learner.env_steps >= tc.steps):
+                    t1 = time.perf_counter()
+                    m.update(curve(learner))
+                    wall += time.perf_counter() - t1
+                metrics = {k: [float(x) for x in v.tolist()] for k, v in m.items()}
+                log.write(learner.iteration, seeds, learner.env_steps, wall, sps, metrics)
+                finished = [r for r in metrics["return_mean"] if not math.isnan(r)]
+                if finished:
+                    last_return = sum(finished) / len(finished)
+                bar.update(min(learner.env_steps, tc.steps) - bar.n)
+                bar.set_postfix(sps=f"{sps:,.0f}", ret=f"{last_return:.1f}", eps=f"{metrics['eps'][0]:.3f}")
+                if learner.iteration % tc.checkpoint_every == 0:
+                    save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
+                    saved_at = learner.iteration
+                done_here += 1
+                if stop_after is not None and done_here >= stop_after:
+                    return learner
+            bar.close()
+            if saved_at != learner.iteration:  # the final one, unless the last iteration just wrote it
                 save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
-                saved_at = learner.iteration
-            done_here += 1
-            if stop_after is not None and done_here >= stop_after:
-                return learner
+            plot_learning_curve(run_dir, title=f"{tc.algo} ({tc.seeds} seed{'s' if tc.seeds > 1 else ''})")
     finally:
         bar.close()
         log.close()
-    if saved_at != learner.iteration:  # the final one, unless the last iteration just wrote it
-        save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
-    plot_learning_curve(run_dir, title=f"{tc.algo} ({tc.seeds} seed{'s' if tc.seeds > 1 else ''})")
+    signum = interrupts.requested()
+    if signum is not None:
+        where = (f"at iteration {learner.iteration} ({learner.env_steps:,} world-steps)"
+                 if learner.env_steps < tc.steps else "after the last iteration (the run is complete)")
+        raise interrupts.Interrupted(signum, f"interrupted {where}; checkpoint, metrics.csv and learning curve "
+                                             f"written; continue with: tirelay train --out {run_dir} --resume",
+                                     where=where)
     return learner

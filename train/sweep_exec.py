@@ -7,11 +7,13 @@ Sweep folder layout:
     RUN/                a normal trainer run folder (config.toml, metrics.csv, checkpoint.pt, ...)
     RUN/result.json     written atomically last: the run is finished exactly when it exists
 
-A worker (`tirelay sweep-run SWEEP_DIR RUN`) trains through the trainer's own command
-(`tirelay train ...`, or `--resume` when a checkpoint exists), evaluates the final policy
-and writes result.json. Workers are subprocesses (locally, or inside Ray tasks) that die
-with their parent (PR_SET_PDEATHSIG), and each holds its run's lock, so a killed sweep
-leaves no orphan writing into a run and a rerun can never train one run twice at once.
+A worker (`tirelay sweep-run SWEEP_DIR RUN`) calls the trainer (`runner.train`, resuming
+when a checkpoint exists), evaluates the final policy and writes result.json. Workers are
+subprocesses (locally, or inside Ray tasks) in their own process group, that die with their
+parent (PR_SET_PDEATHSIG), and each holds its run's lock, so a killed sweep leaves no orphan
+writing into a run and a rerun can never train one run twice at once. Ctrl-C or SIGTERM to
+the sweep is passed to each running worker once (a terminal's Ctrl-C reaches only the
+sweep); the workers stop at an iteration boundary with a checkpoint and the sweep waits.
 """
 
 from __future__ import annotations
@@ -149,8 +151,10 @@ def run_lock(sweep_dir: Path, name: str, wait_s: float = 30.0):
 
 def worker(sweep_dir: str | Path, name: str) -> int:
     """Train (or resume) run `name` of the sweep, evaluate it, write its result.json."""
-    from tirelay.cli import main as tirelay_main
+    from tirelay import interrupts
+    from tirelay.train.config import TrainConfig, read_run_config
     from tirelay.train.run_eval import evaluate_run
+    from tirelay.train.runner import train
 
     sweep_dir = Path(sweep_dir)
     plan = load_plan(sweep_dir)
@@ -162,19 +166,22 @@ def worker(sweep_dir: str | Path, name: str) -> int:
             return 0
         check_run_folder(sweep_dir, run)
         t0 = time.time()
-        if (run_dir / "checkpoint.pt").exists():
-            print(f"run {name}: resuming from {run_dir / 'checkpoint.pt'}", flush=True)
-            argv = ["train", "--out", str(run_dir), "--resume", "--no-progress"]
-        else:
-            if run_dir.exists():
-                _clear_unstarted(run_dir)
-            argv = ["train", "--config", str(sweep_dir / "plans" / f"{name}.toml"), "--out", str(run_dir),
-                    "--no-progress"]
-        print("$ tirelay " + " ".join(argv), flush=True)
-        rc = tirelay_main(argv)
-        if rc != 0:
-            print(f"run {name}: training failed (exit {rc})", flush=True)
-            return rc
+        try:
+            if (run_dir / "checkpoint.pt").exists():
+                print(f"run {name}: resuming from {run_dir / 'checkpoint.pt'}", flush=True)
+                learner = train(run_dir, resume=True, progress=False)
+            else:
+                if run_dir.exists():
+                    _clear_unstarted(run_dir)
+                plan_file = sweep_dir / "plans" / f"{name}.toml"
+                print(f"run {name}: training {plan_file} in {run_dir}", flush=True)
+                env, table = read_run_config(plan_file)
+                learner = train(run_dir, env, TrainConfig.from_dict(table), progress=False)
+        except interrupts.Interrupted as e:  # the trainer kept what it could; the sweep, not train, resumes it
+            raise interrupts.Interrupted(e.signum, f"run {name} stopped {e.where}; rerunning the sweep resumes it",
+                                         e.where) from None
+        print(f"run {name}: trained {learner.tc.seeds} replica(s) for {learner.env_steps:,} world-steps each "
+              f"({learner.iteration} iterations)", flush=True)
         ev = plan.evaluate
         print(f"run {name}: evaluating on {ev['episodes']} fresh worlds per replica and setting", flush=True)
         evaluation = evaluate_run(run_dir, ev["episodes"], ev["deterministic"], ev["seed"], ev["at"])
@@ -226,15 +233,23 @@ def start_worker(sweep_dir: Path, name: str, jobs: int = 1) -> subprocess.Popen:
     log.flush()
     try:
         return subprocess.Popen(worker_command(sweep_dir, name), stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, env=worker_env(jobs), preexec_fn=_die_with_parent)
+                                stdin=subprocess.DEVNULL, env=worker_env(jobs), preexec_fn=_die_with_parent,
+                                start_new_session=True)
     finally:
         log.close()  # the child holds its own descriptor
 
 
 def run_worker_blocking(sweep_dir: str, name: str, jobs: int = 1) -> dict[str, Any]:
-    """Run one worker to completion (what a Ray task does); its exit code and log tail."""
+    """Run one worker to completion (what a Ray task does); its exit code and log tail. A
+    KeyboardInterrupt (what `ray.cancel` raises in a task) is passed to the worker as SIGINT,
+    and the worker is waited for: it stops at an iteration boundary with a checkpoint."""
     t0 = time.time()
-    rc = start_worker(Path(sweep_dir), name, jobs).wait()
+    proc = start_worker(Path(sweep_dir), name, jobs)
+    try:
+        rc = proc.wait()
+    except KeyboardInterrupt:
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait()
     return {"name": name, "rc": rc, "wall_s": time.time() - t0, "log_tail": log_tail(Path(sweep_dir), name)}
 
 
@@ -244,69 +259,127 @@ def log_tail(sweep_dir: Path, name: str, lines: int = 6) -> str:
 
 
 def run_local(sweep_dir: Path, names: list[str], jobs: int, say=print) -> dict[str, int]:
-    """Run workers for `names`, `jobs` at a time; {name: exit code}."""
+    """Run workers for `names`, `jobs` at a time; {name: exit code}. On Ctrl-C or SIGTERM
+    (inside `interrupts.deferred`), starts no more runs, passes the signal to the running
+    workers once, waits for them and raises `Interrupted`."""
+    from tirelay import interrupts
+
     pending, running, codes = list(names), {}, {}
+    forwarded = None
     try:
-        while pending or running:
-            while pending and len(running) < jobs:
-                name = pending.pop(0)
-                running[name] = (start_worker(sweep_dir, name, jobs), time.time())
-                say(f"[start] {name}")
-            for name, (proc, t0) in list(running.items()):
-                rc = proc.poll()
-                if rc is not None:
-                    del running[name]
-                    codes[name] = rc
-                    _say_done(say, sweep_dir, name, rc, time.time() - t0)
-            time.sleep(0.2)
+        with interrupts.deferred():
+            _run_local_loop(sweep_dir, pending, running, codes, jobs, say)
+            forwarded = interrupts.requested()
     finally:
-        for proc, _ in running.values():  # Ctrl-C: stop the workers (their checkpoints are atomic)
+        for proc, _ in running.values():  # an exception here: stop the workers (their checkpoints are atomic)
             proc.terminate()
+    if forwarded is not None:
+        stopped = sorted(n for n, rc in codes.items() if rc in (128 + forwarded, -forwarded))
+        raise interrupts.Interrupted(forwarded, f"interrupted: {len(stopped)} running run(s) stopped at a checkpoint"
+                                                f"{' (' + ', '.join(stopped) + ')' if stopped else ''}; finished runs "
+                                                f"are kept in {sweep_dir}/; rerun the same command to resume")
     return codes
+
+
+def _run_local_loop(sweep_dir: Path, pending: list, running: dict, codes: dict, jobs: int, say) -> None:
+    from tirelay import interrupts
+
+    forwarded = False
+    while pending or running:
+        signum = interrupts.requested()
+        if signum is not None and not forwarded:
+            pending.clear()
+            for name, (proc, _) in running.items():
+                proc.send_signal(signum)
+                say(f"[stop]  {name}: passed {signal.Signals(signum).name}; waiting for its checkpoint")
+            forwarded = True
+        while pending and len(running) < jobs:
+            name = pending.pop(0)
+            running[name] = (start_worker(sweep_dir, name, jobs), time.time())
+            say(f"[start] {name}")
+        for name, (proc, t0) in list(running.items()):
+            rc = proc.poll()
+            if rc is not None:
+                del running[name]
+                codes[name] = rc
+                _say_done(say, sweep_dir, name, rc, time.time() - t0, forwarded)
+        time.sleep(0.2)
 
 
 def run_ray(sweep_dir: Path, names: list[str], address: str, jobs: int | None, say=print) -> dict[str, int]:
     """Submit one Ray task per run to the cluster at `address`; {name: exit code}.
 
     The workers read and write `sweep_dir`: on a multi-node cluster it must be on a shared
-    filesystem, and tirelay installed on every node."""
+    filesystem, and tirelay installed on every node. Ctrl-C or SIGTERM cancels the tasks
+    gently (each passes SIGINT to its worker, which checkpoints), waits for them and raises
+    `Interrupted`."""
+    from tirelay import interrupts
+
     try:
         import ray
     except ImportError:
         raise SweepError("--ray needs the ray package, which is not installed here "
                          "(pip install 'tirelay[ray]'), or run locally with --jobs") from None
-    ray.init(address=address, log_to_driver=False)
+    connect_ray(ray, address)
     task = ray.remote(num_cpus=1, max_retries=0)(run_worker_blocking)
     limit = jobs or len(names)
     pending, refs, codes = list(names), {}, {}
-    t_start = {}
+    t_start, cancelled = {}, False
     try:
-        while pending or refs:
-            while pending and len(refs) < limit:
-                name = pending.pop(0)
-                refs[task.remote(str(Path(sweep_dir).resolve()), name, os.cpu_count() or 1)] = name
-                t_start[name] = time.time()
-                say(f"[submit] {name}")
-            done, _ = ray.wait(list(refs), num_returns=1, timeout=1.0)
-            for ref in done:
-                name = refs.pop(ref)
-                try:
-                    rc = ray.get(ref)["rc"]
-                except Exception as e:  # a task the cluster lost: report it, carry on
-                    say(f"[ray error] {name}: {type(e).__name__}: {str(e).splitlines()[0][:200]}")
-                    rc = 1
-                codes[name] = rc
-                _say_done(say, sweep_dir, name, rc, time.time() - t_start[name])
+        with interrupts.deferred():
+            while pending or refs:
+                if interrupts.requested() is not None and not cancelled:
+                    pending.clear()
+                    for ref, name in refs.items():
+                        ray.cancel(ref, force=False)  # KeyboardInterrupt in the task: its worker checkpoints
+                        say(f"[stop]  {name}: cancelled; waiting for its checkpoint")
+                    cancelled = True
+                while pending and len(refs) < limit:
+                    name = pending.pop(0)
+                    refs[task.remote(str(Path(sweep_dir).resolve()), name, os.cpu_count() or 1)] = name
+                    t_start[name] = time.time()
+                    say(f"[submit] {name}")
+                done, _ = ray.wait(list(refs), num_returns=1, timeout=1.0)
+                for ref in done:
+                    name = refs.pop(ref)
+                    try:
+                        rc = ray.get(ref)["rc"]
+                    except Exception as e:  # a task the cluster lost (or cancelled): report it, carry on
+                        say(f"[ray error] {name}: {type(e).__name__}: {str(e).splitlines()[0][:200]}")
+                        rc = 1
+                    codes[name] = rc
+                    _say_done(say, sweep_dir, name, rc, time.time() - t_start[name], cancelled)
     finally:
         for ref in refs:
             ray.cancel(ref, force=True)
         ray.shutdown()
+    if cancelled:
+        raise interrupts.Interrupted(interrupts.requested(), f"interrupted: the running Ray tasks were stopped; "
+                                                             f"rerun the same command to resume ({sweep_dir}/)")
     return codes
 
 
-def _say_done(say, sweep_dir: Path, name: str, rc: int, wall: float) -> None:
+def connect_ray(ray, address: str) -> None:
+    """`ray.init(address)`, with one line that says what to do when it fails."""
+    try:
+        ray.init(address=address, log_to_driver=False)
+    except Exception as e:  # Ray raises ConnectionError, AuthenticationError, RuntimeError, ...
+        first = (str(e).strip().splitlines() or [""])[0][:160]
+        kind = type(e).__name__
+        if "auth" in kind.lower() or "auth" in first.lower() or "token" in first.lower():
+            raise SweepError(f"Ray refused the connection to {address!r} ({kind}: token authentication): run "
+                             "`ray get-auth-token` on the head node and export RAY_AUTH_TOKEN=<token> here, or "
+                             "set RAY_AUTH_MODE=disabled on the cluster and here") from None
+        raise SweepError(f"cannot connect to a Ray cluster at {address!r} ({kind}: {first}); start one with "
+                         "`ray start --head` and pass the address it prints (e.g. 127.0.0.1:6379), or run "
+                         "locally with --jobs") from None
+
+
+def _say_done(say, sweep_dir: Path, name: str, rc: int, wall: float, stopping: bool = False) -> None:
     if rc == 0:
         say(f"[done]  {name} ({wall:.0f} s)")
+    elif stopping and rc in (130, 143, -2, -15):
+        say(f"[stopped] {name} ({wall:.0f} s); resumes from its checkpoint on the next run of the sweep")
     else:
         say(f"[FAILED] {name} (exit {rc}, {wall:.0f} s); last lines of logs/{name}.log:\n"
             + "\n".join("    " + line for line in log_tail(sweep_dir, name).splitlines()))

@@ -1,4 +1,4 @@
-"""The `render` command (rollout -> MP4 / PNG) and `bench render`."""
+"""The renderer's commands: `render` (rollout -> MP4 / PNG) and `bench render`."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from tirelay.policies import POLICIES
+from tirelay.cli.options import add_config_args, add_json_arg, add_seed_arg, count, load_config, write_json
+from tirelay.types import POLICIES
 
 DEFAULT_OUT = "media/rollout.mp4"
 MAX_WORLDS = 16
@@ -17,7 +18,7 @@ RENDER_EPILOG = """\
 examples:
   tirelay render --policy heuristic --worlds 4 --steps 200 --out media/rollout.mp4
   tirelay render --policy random --worlds 1 --snapshot media/random.png --snapshot-steps 0,100,200
-  tirelay render --checkpoint runs/mappo/policy.pt --set n_nfz=5 --size 480
+  tirelay render --checkpoint runs/mappo/checkpoint.pt --set n_nfz=5 --size 480   # or the run folder
 
 Frame k shows the worlds after k steps (frame 0: after reset), so a run of S steps has
 S + 1 frames. Each world is one square tile of --size pixels (header, map, legend); the
@@ -30,7 +31,6 @@ OpenCV's MPEG-4 Part 2 (mp4v), which desktop players play. Files appear atomical
 
 
 def register(sub, bench_sub) -> None:
-    from tirelay.cli import _add_config_args, _add_json_arg
     from tirelay.video import CODECS
 
     p = sub.add_parser("render", help="draw a rollout of a policy to an MP4 video and/or a PNG snapshot",
@@ -43,52 +43,46 @@ def register(sub, bench_sub) -> None:
                      help="a trained policy (tirelay.train.checkpoint); runs on the config it was trained on, "
                           "changed only by --set")
     src.add_argument("--policy", choices=POLICIES, help="a built-in policy (default: heuristic)")
-    p.add_argument("--worlds", type=int, default=4, help=f"worlds to simulate and draw, 1..{MAX_WORLDS} (default 4)")
-    p.add_argument("--steps", type=int, default=200, help="steps to run (default 200 = one episode)")
+    p.add_argument("--worlds", type=count, default=4, help=f"worlds to simulate and draw, 1..{MAX_WORLDS} (default 4)")
+    p.add_argument("--steps", type=count, default=200, help="steps to run (default 200 = one episode)")
     p.add_argument("--out", metavar="FILE.mp4",
                    help=f"video to write (default {DEFAULT_OUT}; none when only --snapshot is given)")
     p.add_argument("--fps", type=float, default=20.0, help="frames per second of the video (default 20)")
-    p.add_argument("--size", type=int, default=720,
+    p.add_argument("--size", type=count, default=720,
                    help="side of ONE world's square tile in pixels, even (default 720); the frame is "
                         "rows*size x cols*size")
-    p.add_argument("--seed", type=int, default=0, help="seed of the worlds and of the policy (default 0)")
+    add_seed_arg(p, "seed of the worlds and of the policy")
     p.add_argument("--snapshot", metavar="FILE.png", help="also write a PNG of one frame, or of a strip of frames")
     p.add_argument("--snapshot-steps", metavar="K,K,...",
                    help="frames of the snapshot, side by side, e.g. 0,50,199 (negative: from the end; "
                         "default: the last frame)")
-    p.add_argument("--trail", type=int, default=40, help="steps of motion the trails show (default 40; 0: none)")
+    p.add_argument("--trail", type=count, default=40, help="steps of motion the trails show (default 40; 0: none)")
     p.add_argument("--codec", choices=CODECS, default="auto",
                    help="auto: H.264 if PyAV is installed, else mp4v; h264: fail without PyAV; mp4v: OpenCV")
-    _add_config_args(p)
-    p.set_defaults(func=cmd_render)
+    add_config_args(p)
+    p.set_defaults(func=cmd_render, heavy=True)
 
     b = bench_sub.add_parser("render", help="frames/s of the renderer, drawing only and drawing + encoding",
                              description="Records one heuristic rollout, then measures frames per second "
                                          "of drawing its frames, and of drawing and encoding them with each "
                                          "available writer (PyAV H.264, OpenCV mp4v).")
-    b.add_argument("--frames", type=int, default=400, help="frames measured per stage (default 400 = 2 episodes)")
-    b.add_argument("--size", type=int, default=720, help="tile side in pixels (default 720)")
-    b.add_argument("--worlds", type=int, default=1, help="worlds per frame (default 1)")
-    _add_config_args(b)
-    _add_json_arg(b)
-    b.set_defaults(func=cmd_bench_render)
+    b.add_argument("--frames", type=count, default=400, help="frames measured per stage (default 400 = 2 episodes)")
+    b.add_argument("--size", type=count, default=720, help="tile side in pixels (default 720)")
+    b.add_argument("--worlds", type=count, default=1, help="worlds per frame (default 1)")
+    add_config_args(b)
+    add_json_arg(b)
+    b.set_defaults(func=cmd_bench_render, heavy=True)
 
 
 # ------------------------------------------------------------------ helpers
 def _load_source(args):
     """(policy, config, description) from --checkpoint or --policy, --config and --set."""
-    from tirelay.cli import load_config
-
     if args.checkpoint:
         if args.config:
             raise ValueError("--config does not combine with --checkpoint (the policy runs on the config it "
                              "was trained on); change fields with --set")
-        try:
-            from tirelay.train.checkpoint import load_policy
-        except ModuleNotFoundError as e:
-            if e.name in ("tirelay.train", "tirelay.train.checkpoint"):
-                raise ValueError("--checkpoint needs the trainer (tirelay.train.checkpoint), not available") from None
-            raise
+        from tirelay.train.checkpoint import load_policy
+
         policy, config = load_policy(args.checkpoint)
         return policy, config.with_overrides(args.overrides), f"checkpoint {args.checkpoint}"
     from tirelay.policies import make_policy
@@ -200,8 +194,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_bench_render(args) -> int:
-    from tirelay.cli import _write_json, load_config
-    from tirelay.commands import format_table
+    from tirelay.tables import format_table
     from tirelay.policies import make_policy
     from tirelay.render import Renderer
     from tirelay.video import VideoWriter, pyav_h264_available
@@ -240,6 +233,6 @@ def cmd_bench_render(args) -> int:
                        [[k, f"{v:.1f}", f"{1000 / v:.2f}"] for k, v in results.items()]))
     if not pyav_h264_available():
         print("(PyAV is not installed: no H.264 measurement; pip install av)")
-    _write_json(args.json, {"worlds": args.worlds, "size": args.size, "frames": args.frames,
+    write_json(args.json, {"worlds": args.worlds, "size": args.size, "frames": args.frames,
                             "frame_shape": [h, w], "frames_per_s": results})
     return 0

@@ -1,40 +1,36 @@
-"""`tirelay train`, `tirelay eval` and `tirelay bench train` (registered via tirelay.cli.EXTENSIONS)."""
+"""The learners' commands: `train`, `eval` and `bench train`."""
 
 from __future__ import annotations
 
 import argparse
-import json
-import math
 from dataclasses import fields
-from pathlib import Path
 
-from tirelay.train.config import ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, PRESETS, PRETRAINS, TrainConfig, field_docs, read_run_config
+from tirelay.cli.options import add_config_args, add_json_arg, count, load_run_config, positive_count, write_json
+from tirelay.config import field_docs
+from tirelay.train.config import (ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, PRESETS, PRETRAINS,
+                                  TrainConfig)
+from tirelay.types import POLICIES
 
 TRAIN_EPILOG = """\
 examples:
   tirelay train --algo mixgreedy --steps 2e6 --worlds 1024 --seeds 4 --out runs/mg
   tirelay train --algo mappo --steps 2e6 --seeds 4 --out runs/mappo --set n_nfz=[1,9]
   tirelay train --algo masac --steps 3e6 --seeds 3 --out runs/masac   # off-policy baseline (docs/baselines.md)
-  tirelay train --out runs/mg --resume            # continue a killed run from its last checkpoint
+  tirelay train --out runs/mg --resume            # continue a stopped run from its last checkpoint
   tirelay eval --checkpoint runs/mg --replica all --episodes 1000 --set n_nfz=13
 
 Every flag sets the TrainConfig field of the same name (underscores for dashes); a
 --config TOML file may hold env fields (top level or [env]) and a [train] table, and
 flags override it. The run folder's config.toml is the resolved config of both.
+
+Ctrl-C (or SIGTERM) finishes the current iteration, writes checkpoint.pt, metrics.csv and
+learning_curve.png and says how to continue (exit 130 / 143); a second Ctrl-C exits at
+once. --resume on a folder stopped before its first checkpoint starts that run again from
+the beginning, with its saved config.toml.
 """
 
-_CHOICES = {"algo": ALGOS, "eps_correction": EPS_CORRECTIONS, "activation": ACTIVATIONS, "features": FEATURES, "encoder": ENCODERS, "pretrain": PRETRAINS}
-
-
-def _int_arg(text: str) -> int:
-    """Integers, also written as 2e6 or 2_000_000."""
-    try:
-        v = float(text.replace("_", ""))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if not math.isfinite(v) or v != int(v):
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}")
-    return int(v)
+_CHOICES = {"algo": ALGOS, "eps_correction": EPS_CORRECTIONS, "activation": ACTIVATIONS, "features": FEATURES,
+            "encoder": ENCODERS, "pretrain": PRETRAINS}
 
 
 def add_train_config_flags(p: argparse.ArgumentParser) -> None:
@@ -44,24 +40,19 @@ def add_train_config_flags(p: argparse.ArgumentParser) -> None:
     for f in fields(TrainConfig):
         flag = "--" + f.name.replace("_", "-")
         d = getattr(default, f.name)
-        shown = {"eps": "0.97 for mixgreedy, 0 for mappo", "eps_decay_every": "steps / eps_decays",
-                 "features": "raw for the mlp encoder, rich for set"}.get(f.name, d)
-        help_ = f"{docs.get(f.name, '')} (default: {shown})".replace("%", "%%")
+        doc = docs.get(f.name, "")
+        shown = {"eps_decay_every": "steps / eps_decays"}.get(f.name, d)
+        # the default once: fields whose docstring already says it get no second one
+        help_ = (doc if "default" in doc.lower() else f"{doc} (default: {shown})").replace("%", "%%")
         kw = dict(dest=f.name, default=argparse.SUPPRESS, help=help_)
         if f.type == "bool":
             p.add_argument(flag, action=argparse.BooleanOptionalAction, **kw)
         elif f.type == "int":
-            p.add_argument(flag, type=_int_arg, metavar="N", **kw)
+            p.add_argument(flag, type=count, metavar="N", **kw)
         elif f.type in ("float", "float | None"):
             p.add_argument(flag, type=float, metavar="X", **kw)
         else:
             p.add_argument(flag, choices=_CHOICES.get(f.name), **kw)
-
-
-def _add_env_config_args(p: argparse.ArgumentParser, what: str) -> None:
-    p.add_argument("--config", metavar="FILE.toml", help=f"start from this TOML file ({what})")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override one RelayConfig field (repeatable), e.g. --set n_nfz=13")
 
 
 def register(sub, bench_sub) -> None:
@@ -81,9 +72,9 @@ def register(sub, bench_sub) -> None:
                    help="a named recipe of train fields, below --config and explicit flags: 'strong' (MAPPO on rich "
                         "features, kickstarted from the heuristic; docs/strong-recipe.md), 'invariant' (the set "
                         "encoder: one policy for any n_uavs and n_ground) (default: default)")
-    _add_env_config_args(p, "env fields, and a [train] table")
+    add_config_args(p, "env fields at top level or under [env], and a [train] table")
     add_train_config_flags(p)
-    p.set_defaults(func=lambda a: _cmd_train(a, names))
+    p.set_defaults(func=lambda a: _cmd_train(a, names), heavy=True)
 
     p = sub.add_parser("eval", help="evaluate a checkpoint or a built-in policy on fresh worlds",
                        description="Run a trained policy (--checkpoint) or built-in ones (--policy) for the "
@@ -91,40 +82,33 @@ def register(sub, bench_sub) -> None:
                                    "and print mean ± 95% CI (normal over episodes; Student-t over replicas).")
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--checkpoint", metavar="PATH", help="checkpoint.pt or a run folder")
-    g.add_argument("--policy", nargs="+", choices=["random", "hover", "heuristic"], help="built-in policies")
-    p.add_argument("--episodes", type=_int_arg, default=1000,
+    g.add_argument("--policy", nargs="+", choices=POLICIES, help="built-in policies")
+    p.add_argument("--episodes", type=positive_count, default=1000,
                    help="episodes (= fresh worlds) per policy (default 1000)")
     p.add_argument("--replica", default="0", help="which replica of the checkpoint: an index or 'all' (default 0)")
     p.add_argument("--deterministic", action="store_true", help="act with the Gaussian means instead of sampling")
-    p.add_argument("--seed", type=_int_arg, default=None, help="eval worlds' seed (default 1000003)")
-    p.add_argument("--json", metavar="PATH", help="also write the results as JSON to PATH")
-    _add_env_config_args(p, "RelayConfig; default: the checkpoint's env, or RelayConfig()")
-    p.set_defaults(func=_cmd_eval)
+    p.add_argument("--seed", type=count, default=None, help="eval worlds' seed (default 1000003)")
+    add_json_arg(p)
+    add_config_args(p, "RelayConfig; default: the checkpoint's env, or RelayConfig()")
+    p.set_defaults(func=_cmd_eval, heavy=True)
 
     b = bench_sub.add_parser("train", help="end-to-end training throughput (simulator vs learner)",
                              description="World-steps/s of full training iterations (rollout + update), with "
                                          "the time split between env.step, the rollout policy and the update.")
-    b.add_argument("--algo", default="mappo", choices=ALGOS)
-    b.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 4], help="replica counts to measure")
+    b.add_argument("--algo", default="mappo", choices=ALGOS, help="the learner to measure (default mappo)")
+    b.add_argument("--seeds", type=positive_count, nargs="+", default=[1, 2, 4],
+                   help="replica counts to measure (default 1 2 4)")
     b.add_argument("--preset", default="default", choices=["benchmarl", *sorted(PRESETS)],
                    help="train fields to measure: a `tirelay train --preset` or 'benchmarl' (default: default)")
-    b.add_argument("--iterations", type=int, default=2, help="at least this many timed iterations (default 2)")
+    b.add_argument("--iterations", type=positive_count, default=2,
+                   help="at least this many timed iterations (default 2)")
     b.add_argument("--seconds", type=float, default=10.0, help="and at least this long (default 10 s)")
-    b.add_argument("--worlds", type=int, default=None, help="worlds per replica (default: the preset's)")
-    b.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1; 0 = torch's default)")
-    b.add_argument("--json", metavar="PATH", help="also write the results as JSON to PATH")
-    _add_env_config_args(b, "RelayConfig")
-    b.set_defaults(func=_cmd_bench_train)
-
-
-def _env_config(args, base=None):
-    from tirelay.config import RelayConfig
-
-    cfg = base if base is not None else RelayConfig()
-    train_table: dict = {}
-    if args.config:
-        cfg, train_table = read_run_config(args.config)
-    return cfg.with_overrides(args.overrides), train_table
+    b.add_argument("--worlds", type=positive_count, default=None,
+                   help="worlds per replica (default: the preset's)")
+    b.add_argument("--threads", type=count, default=1, help="torch intra-op threads (default 1; 0 = torch's default)")
+    add_json_arg(b)
+    add_config_args(b)
+    b.set_defaults(func=_cmd_bench_train, heavy=True)
 
 
 def _cmd_train(args, names: set[str]) -> int:
@@ -135,7 +119,7 @@ def _cmd_train(args, names: set[str]) -> int:
         learner = train(args.out, resume=True, resume_changes=explicit,
                         env_changes=bool(args.config or args.overrides), progress=args.progress)
     else:
-        env_cfg, table = _env_config(args)
+        env_cfg, table = load_run_config(args)
         tc = TrainConfig.from_dict({**PRESETS[args.preset], **table, **explicit})
         learner = train(args.out, env_cfg, tc, progress=args.progress)
     print(f"trained {learner.tc.seeds} replica(s) for {learner.env_steps:,} world-steps each "
@@ -145,7 +129,8 @@ def _cmd_train(args, names: set[str]) -> int:
 
 def _cmd_eval(args) -> int:
     from tirelay.policies import make_policy
-    from tirelay.train.evaluate import EVAL_SEED, across_replicas, evaluate, metrics_table
+    from tirelay.tables import metrics_table
+    from tirelay.train.evaluate import EVAL_SEED, across_replicas, evaluate
 
     seed = EVAL_SEED if args.seed is None else args.seed
     summaries: dict[str, dict] = {}
@@ -158,7 +143,7 @@ def _cmd_eval(args) -> int:
         train_env, tc = configs_of(ckpt)
         if seed in tc.seed_list:
             raise ValueError(f"--seed {seed} is one of the training seeds {tc.seed_list}: evaluate on fresh worlds")
-        cfg, _ = _env_config(args, base=train_env)
+        cfg, _ = load_run_config(args, base=train_env)
         replicas = range(tc.seeds) if args.replica == "all" else [_replica_index(args.replica)]
         for r in replicas:
             actor = replica_actor(ckpt, r)
@@ -170,7 +155,7 @@ def _cmd_eval(args) -> int:
         if len(summaries) > 1:
             payload["across_replicas"] = across_replicas(summaries)
     else:
-        cfg, _ = _env_config(args)
+        cfg, _ = load_run_config(args)
         for name in args.policy:
             summaries[name] = evaluate(cfg, lambda s, n=name: make_policy(n, cfg, seed=s), args.episodes, seed,
                                        progress=True).summary()
@@ -180,11 +165,7 @@ def _cmd_eval(args) -> int:
     print(f"{args.episodes} episodes each on fresh worlds (seed {seed}); mean ± 95% CI half-width")
     print(metrics_table(shown))
     payload.update(config=cfg.to_dict(), metrics=summaries)
-    if args.json:
-        from tirelay.io import atomic_write_json
-
-        atomic_write_json(Path(args.json), json.loads(json.dumps(payload, default=float)))
-        print(f"wrote {args.json}")
+    write_json(args.json, payload)
     return 0
 
 
@@ -198,7 +179,7 @@ def _replica_index(text: str) -> int:
 def _cmd_bench_train(args) -> int:
     from tirelay.train.bench import bench_train, format_bench
 
-    cfg, _ = _env_config(args)
+    cfg, _ = load_run_config(args)
     results = []
     for s in args.seeds:
         extra = {"threads": args.threads, **({} if args.worlds is None else {"worlds": args.worlds})}
@@ -206,9 +187,5 @@ def _cmd_bench_train(args) -> int:
         results.append(r)
         print(f"seeds={s}: {r['world_steps_per_s']:,.0f} world-steps/s", flush=True)
     print(format_bench(results))
-    if args.json:
-        from tirelay.io import atomic_write_json
-
-        atomic_write_json(Path(args.json), {"results": results, "config": cfg.to_dict()})
-        print(f"wrote {args.json}")
+    write_json(args.json, {"results": results, "config": cfg.to_dict()})
     return 0

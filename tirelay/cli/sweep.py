@@ -1,10 +1,11 @@
-"""`tirelay sweep`, `tirelay sweep-run` (one run's worker) and `tirelay report` (registered via
-tirelay.cli.EXTENSIONS)."""
+"""The sweep commands: `sweep`, `sweep-run` (one run's worker) and `report`."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
+from tirelay.cli.options import positive_count
 
 SWEEP_EPILOG = """\
 examples:
@@ -15,7 +16,9 @@ examples:
   tirelay report runs/fig3-quick               # figures and report.md
 
 Rerunning the same command skips finished runs (those with result.json) and resumes the
-others from their last checkpoint. Bundled sweeps: fig3 (fig4), fig5, fig6 (fig8), fig7,
+others from their last checkpoint. Ctrl-C (or SIGTERM) passes the signal to the running
+workers, which stop at an iteration boundary with a checkpoint; the same command resumes
+everything. Bundled sweeps: fig3 (fig4), fig5, fig6 (fig8), fig7,
 fig10, fig11a, fig11b.
 """
 
@@ -29,7 +32,8 @@ def register(sub, bench_sub) -> None:
                    help="a sweep file, or the name of a bundled one (fig3, fig5, ...)")
     p.add_argument("--budget", metavar="NAME", help="which [budget.NAME] to use (default: quick, or the only one)")
     p.add_argument("--out", metavar="DIR", help="sweep folder (default: runs/NAME-BUDGET)")
-    p.add_argument("--jobs", type=int, default=1, metavar="J", help="runs trained at once locally (default 1)")
+    p.add_argument("--jobs", type=positive_count, default=1, metavar="J",
+                   help="runs trained at once locally (default 1)")
     p.add_argument("--ray", metavar="ADDRESS", help="submit the runs as Ray tasks to the cluster at ADDRESS "
                                                     "(e.g. 127.0.0.1:6379 or auto); --jobs then caps tasks in flight")
     p.add_argument("--dry-run", action="store_true", help="print the plan and the estimated cost; write nothing")
@@ -37,24 +41,24 @@ def register(sub, bench_sub) -> None:
     p.set_defaults(func=_cmd_sweep)
 
     p = sub.add_parser("sweep-run", help="the worker of one run of a sweep folder (started by `tirelay sweep`)",
-                       description="The worker of one run: trains it with `tirelay train` (resuming from its "
-                                   "checkpoint if any), evaluates its final policy and writes result.json.")
-    p.add_argument("sweep_dir", metavar="SWEEP_DIR")
+                       description="The worker of one run: trains it (resuming from its checkpoint if any), "
+                                   "evaluates its final policy and writes result.json.")
+    p.add_argument("sweep_dir", metavar="SWEEP_DIR", help="the sweep folder (holds sweep.json)")
     p.add_argument("run", metavar="RUN", help="the run's name (its folder in SWEEP_DIR)")
-    p.set_defaults(func=_cmd_sweep_run)
+    p.set_defaults(func=_cmd_sweep_run, heavy=True)
 
     p = sub.add_parser("report", help="figures and a Markdown report of one or more sweep folders",
                        description="Learning curves (mean, 95% CI band over seeds), reward terms, "
                                    "generalisation curves and report.md with average rewards, leads over "
                                    "MAPPO, t-tests and the paper's values side by side.")
-    p.add_argument("sweep_dirs", nargs="+", metavar="SWEEP_DIR")
+    p.add_argument("sweep_dirs", nargs="+", metavar="SWEEP_DIR", help="sweep folders written by `tirelay sweep`")
     p.add_argument("--out", metavar="DIR", help="where report.md and the PNGs go (default: SWEEP_DIR/report; "
                                                 "required for several sweeps)")
     p.set_defaults(func=_cmd_report)
 
 
 def _cmd_sweep(args) -> int:
-    from tirelay.commands import format_table
+    from tirelay.tables import format_table
     from tirelay.train import sweep_exec as ex
     from tirelay.train.sweep import bundled_dir, bundled_names, plan_sweep, resolve_sweep_file
 
@@ -64,8 +68,6 @@ def _cmd_sweep(args) -> int:
         return 0
     if not args.file:
         raise ValueError("give a sweep file or a bundled name (tirelay sweep --list)")
-    if args.jobs < 1:
-        raise ValueError(f"--jobs must be >= 1, got {args.jobs}")
     if args.ray:
         import importlib.util
 
@@ -96,14 +98,10 @@ def _cmd_sweep(args) -> int:
     for note in ex.prepare_sweep_dir(out, plan):
         print(note)
     todo = [r.name for r in plan.runs if states[r.name] in ("new", "resume")]
-    try:
-        if args.ray:
-            codes = ex.run_ray(out, todo, args.ray, args.jobs if args.jobs > 1 else None)
-        else:
-            codes = ex.run_local(out, todo, args.jobs)
-    except KeyboardInterrupt:
-        print(f"\ninterrupted: rerun the same command to resume (finished runs are kept in {out}/)")
-        return 130
+    if args.ray:  # Ctrl-C / SIGTERM: both raise Interrupted once the workers stopped
+        codes = ex.run_ray(out, todo, args.ray, args.jobs if args.jobs > 1 else None)
+    else:
+        codes = ex.run_local(out, todo, args.jobs)
     failed = sorted(n for n, rc in codes.items() if rc != 0)
     finished = [r.name for r in plan.runs if ex.run_state(out, r) == "finished"]
     print(f"\n{len(finished)}/{len(plan.runs)} runs finished in {out}/"

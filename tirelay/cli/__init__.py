@@ -1,0 +1,104 @@
+"""The `tirelay` command line. Run `tirelay --help`, or `tirelay COMMAND --help`.
+
+One module per command group, each with `register(sub, bench_sub)`:
+    world   rollout, calibrate, bench env, config
+    render  render, bench render
+    train   train, eval, bench train
+    sweep   sweep, sweep-run, report
+Building the parser imports no torch and no Taichi (help is instant); a command imports
+what it needs when it runs. `main` turns the errors users can fix into one line (exit 2)
+and Ctrl-C / SIGTERM into one line (exit 130 / 143; tirelay.interrupts).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from tirelay.cli import options, render, sweep, train, world
+
+EPILOG = """\
+examples:
+  tirelay train --steps 1e6 --out runs/quick     # Mix-Greedy MAPPO; video: tirelay render --checkpoint runs/quick
+  tirelay rollout --policy heuristic --worlds 1024 --steps 200
+  tirelay rollout --policy random --set n_nfz=[1,13] --set nfz_mode=destroy --json out.json
+  tirelay calibrate
+  tirelay bench env --worlds 1 64 4096
+  tirelay config fields                          # every config field, its default and meaning
+
+Every command that prints results also takes --json PATH and writes the same numbers there.
+Configs: --config FILE.toml (fields at top level or under [env]), then --set key=value
+(repeatable; values in TOML syntax, e.g. --set n_nfz=[1,5] --set nfz_mode=block).
+Counts take 1000, 1_000 or 1e3. Ctrl-C stops cleanly: `train` keeps a checkpoint to --resume.
+"""
+
+GROUPS = (world, render, train, sweep)
+
+# Exceptions whose message is the whole story (bad input, missing files): one line, exit 2.
+USER_ERRORS = (ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="tirelay", description="Massively parallel multi-UAV air-ground relay simulator and learners.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    b = sub.add_parser("bench", help="throughput benchmarks (env, train, render)",
+                       description="Throughput benchmarks: the env step, end-to-end training, the renderer.")
+    bench_sub = b.add_subparsers(dest="target", metavar="TARGET")
+    b.set_defaults(subparser=b)
+    for group in GROUPS:
+        group.register(sub, bench_sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from tirelay import interrupts
+
+    with interrupts.handling():  # from the start: a Ctrl-C during start-up is one line too
+        args = None
+        try:
+            args = build_parser().parse_args(argv)
+            interrupts.set_label(f"tirelay {_name(args)}")  # the watchdog's line names the command
+            return _run(args)
+        except interrupts.Interrupted as e:
+            print(f"\ntirelay {_name(args)}: {e.message or 'interrupted; nothing was written'}", file=sys.stderr)
+            return e.exit_code
+
+
+def _run(args: argparse.Namespace) -> int:
+    if getattr(args, "func", None) is None:  # a command group without its subcommand
+        (getattr(args, "subparser", None) or build_parser()).print_help()
+        return 2
+    name = _name(args)
+    try:
+        if getattr(args, "heavy", False):
+            print(f"tirelay {name}: loading torch and Taichi, compiling kernels (cached after the first run)...",
+                  file=sys.stderr, flush=True)
+        return int(args.func(args) or 0)
+    except USER_ERRORS as e:
+        print(f"tirelay {name}: error: {_one_line(e)}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # `tirelay ... | head`: the reader left; say nothing more
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
+
+
+def _name(args: argparse.Namespace | None) -> str:
+    """'train', 'bench env', 'config fields': the command as typed."""
+    if args is None:
+        return ""
+    parts = (getattr(args, "command", None), getattr(args, "target", None) or getattr(args, "action", None))
+    return " ".join(x for x in parts if x)
+
+
+def _one_line(e: BaseException) -> str:
+    text = " ".join(str(e).split()) or type(e).__name__
+    if isinstance(e, OSError) and e.filename and str(e.filename) not in text:
+        text += f": {e.filename}"
+    return text
+
+
+__all__ = ["build_parser", "main", "options"]

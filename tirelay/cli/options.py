@@ -1,0 +1,77 @@
+"""Options every command group shares, defined once: counts, --config/--set, --json, --seed.
+
+Nothing here imports torch or Taichi: building the parser (and so `--help`) stays instant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+# Counts: digits with optional underscores, optionally times a power of ten (2e6, 1_000, 1000).
+_COUNT = re.compile(r"[+-]?\d[\d_]*(?:[eE]\+?\d+)?")
+
+
+def count(text: str) -> int:
+    """An integer flag value, written 1000, 1_000 or 1e3; a non-integer such as 2.5e2 is refused
+    (write 250), so a typo never silently rounds."""
+    t = text.strip()
+    if not _COUNT.fullmatch(t) or "__" in t or t.endswith("_"):
+        raise argparse.ArgumentTypeError(f"expected a whole number such as 200, 2e2 or 2_000, got {text!r}")
+    mantissa, _, exponent = t.lower().partition("e")
+    return int(mantissa.replace("_", "")) * 10 ** int(exponent or 0)
+
+
+def positive_count(text: str) -> int:
+    n = count(text)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return n
+
+
+def add_config_args(p: argparse.ArgumentParser, what: str = "RelayConfig fields, at top level or under [env]") -> None:
+    p.add_argument("--config", metavar="FILE.toml", help=f"start from this TOML file ({what})")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one RelayConfig field (repeatable; TOML values), e.g. --set n_uavs=5 "
+                        "--set n_nfz=[1,5]; `tirelay config fields` lists the fields")
+
+
+def add_json_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", metavar="PATH", help="also write the results as JSON to PATH (atomically)")
+
+
+def add_seed_arg(p: argparse.ArgumentParser, what: str, default: int | None = 0) -> None:
+    shown = "" if default is None else f" (default {default})"
+    p.add_argument("--seed", type=count, default=default, help=f"{what}{shown}")
+
+
+def load_config(args: argparse.Namespace):
+    """The RelayConfig of --config and --set."""
+    from tirelay.config import RelayConfig
+
+    cfg = RelayConfig.from_toml(args.config) if args.config else RelayConfig()
+    return cfg.with_overrides(args.overrides)
+
+
+def load_run_config(args: argparse.Namespace, base=None):
+    """(RelayConfig, [train] table) of --config (which may hold both) and --set, over `base`."""
+    from tirelay.config import RelayConfig
+    from tirelay.train.config import read_run_config
+
+    cfg = base if base is not None else RelayConfig()
+    table: dict = {}
+    if args.config:
+        cfg, table = read_run_config(args.config)
+    return cfg.with_overrides(args.overrides), table
+
+
+def write_json(path: str | None, payload: dict) -> None:
+    """Write `payload` to --json PATH (if given) atomically, and say so."""
+    if path:
+        import json
+
+        from tirelay.io import atomic_write_json
+
+        atomic_write_json(Path(path), json.loads(json.dumps(payload, default=float)))
+        print(f"wrote {path}")
