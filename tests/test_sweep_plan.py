@@ -75,6 +75,9 @@ def test_run_values_override_the_budget_and_the_budget_overrides_train(tmp_path)
     (lambda t: t.replace("[train]\n", "[train]\nepsilon = 0.5\n"), "unknown key 'epsilon'"),
     (lambda t: t.replace("[train]\n", "[train]\nn_nfz = 4\n"), "it belongs in [env]"),
     (lambda t: t.replace("[env]\n", "[env]\nn_drones = 4\n"), "unknown key 'n_drones'"),
+    (lambda t: t.replace("[env]\n", "[env]\nn_grond = 4\n"), "unknown key 'n_grond': not a RelayConfig field "
+                                                              "(did you mean n_ground?); `tirelay config fields`"),
+    (lambda t: t + "[grid]\nhiden = [8, 16]\n", "unknown key 'hiden' (did you mean hidden?)"),
     (lambda t: t + "[grid]\nn_drones = [1, 2]\n", "unknown key 'n_drones'"),
     (lambda t: t + "[grid]\nn_nfz = 3\n", "n_nfz must be a non-empty list"),
     (lambda t: t + "[grid]\nseeds = [1, 2]\n", "'seeds' cannot be swept"),
@@ -91,7 +94,7 @@ def test_run_values_override_the_budget_and_the_budget_overrides_train(tmp_path)
     (lambda t: t + "[evaluate.at]\nn_nfz = [40]\n", "n_nfz must be <= 32"),
     (lambda t: t + "[paper]\naverage_reward = { MGX = 1.0 }\n", "unknown key 'MGX'"),
     (lambda t: t + "[paper]\nlead_over_mappo_pct = \"lots\"\n", "lead_over_mappo_pct must be a number"),
-    (lambda t: t + "[sweep]\nnmae = \"x\"\n", "unknown key 'nmae'"),
+    (lambda t: t + "[sweep]\nnmae = \"x\"\n", "unknown key 'nmae' (did you mean name?)"),
     (lambda t: t + "[[run]]\nalgo = \"mappo\"\nlabel = \"MAPPO\"\n", "more than once"),
 ])
 def test_a_malformed_sweep_file_is_an_error_naming_the_bad_key(tmp_path, edit, fragment):

@@ -19,14 +19,17 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-def unknown_fields_error(cls_name: str, unknown, known) -> ValueError:
-    """One line for misspelt field names: the closest known names, and where the list is."""
+def did_you_mean(name: str, known) -> str:
+    """' (did you mean a or b?)' with the (at most 3) closest of `known`, or ''."""
     import difflib
 
-    parts = []
-    for name in sorted(unknown):
-        close = difflib.get_close_matches(name, sorted(known), n=3, cutoff=0.6)
-        parts.append(f"{name!r}" + (f" (did you mean {' or '.join(close)}?)" if close else ""))
+    close = difflib.get_close_matches(name, sorted(known), n=3, cutoff=0.6)
+    return f" (did you mean {' or '.join(close)}?)" if close else ""
+
+
+def unknown_fields_error(cls_name: str, unknown, known) -> ValueError:
+    """One line for misspelt field names: the closest known names, and where the list is."""
+    parts = [f"{name!r}{did_you_mean(name, known)}" for name in sorted(unknown)]
     return ValueError(f"unknown {cls_name} field {', '.join(parts)}; `tirelay config fields` lists them all")
 
 

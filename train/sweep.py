@@ -26,7 +26,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from tirelay.config import RelayConfig
+from tirelay.config import RelayConfig, did_you_mean
 from tirelay.train.config import FIELD_KINDS, TrainConfig
 from tirelay.train.evaluate import EVAL_SEED
 
@@ -172,7 +172,8 @@ def _check_keys(where: str, table: dict, allowed: dict[str, type], fields_too: t
             _check_type(where, key, value, allowed[key])
         elif key not in fields_too:
             known = sorted(allowed) + ([fields_what] if fields_what else [])
-            raise SweepError(f"{where}: unknown key {key!r}; allowed: {', '.join(known)}")
+            raise SweepError(f"{where}: unknown key {key!r}{did_you_mean(key, [*allowed, *fields_too])}; "
+                             f"allowed: {', '.join(known)}")
 
 
 def _check_train_types(where: str, table: dict) -> None:
@@ -187,8 +188,8 @@ def _check_param(where: str, key: str) -> None:
         raise SweepError(f"{where}: {key!r} cannot be swept: a run's seeds are one population, set them in "
                          "[budget.NAME] (seeds = S, seed = first seed)")
     if key not in _PARAMS:
-        raise SweepError(f"{where}: unknown key {key!r}: not a RelayConfig field nor a TrainConfig field "
-                         f"(env fields: {', '.join(ENV_FIELDS)}; train fields: {', '.join(TRAIN_FIELDS)})")
+        raise SweepError(f"{where}: unknown key {key!r}{did_you_mean(key, _PARAMS)}: not a RelayConfig field nor "
+                         "a TrainConfig field (`tirelay config fields` lists them)")
 
 
 def _grid(where: str, table: dict) -> dict[str, list]:
@@ -317,8 +318,9 @@ def _check_base(path: Path, env_base: dict, train_base: dict) -> None:
         for key in (env_base if table == "env" else train_base):
             if key not in mine:
                 hint = f" (it belongs in [{other_name}])" if key in other else ""
+                hint = hint or did_you_mean(key, mine)
                 raise SweepError(f"{path} [{table}]: unknown key {key!r}: not a {mine_name} field{hint}; "
-                                 f"fields: {', '.join(mine)}")
+                                 "`tirelay config fields` lists them")
     _check_train_types(f"{path} [train]", train_base)
     try:
         RelayConfig.from_dict(env_base)
