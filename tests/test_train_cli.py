@@ -54,6 +54,38 @@ def test_tensorboard_without_the_package_is_a_clear_error(tmp_path, capsys):
     assert "needs the tensorboard package" in capsys.readouterr().err
 
 
+def test_tensorboard_events_hold_every_metrics_column_the_curve_and_the_config(tmp_path):
+    pytest.importorskip("tensorboard")
+    import csv
+    import math
+
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = tmp_path / "tb"
+    argv = ["train", "--algo", "mappo", "--steps", "120", "--seeds", "2", "--eval-every", "2", "--out", str(out),
+            "--tensorboard", *TINY, *SMALL]
+    assert main(argv) == 0
+    acc = EventAccumulator(str(out / "tensorboard"), size_guidance={"scalars": 0, "images": 0, "tensors": 0})
+    acc.Reload()
+    scalars = {tag: {e.step: e.value for e in acc.Scalars(tag)} for tag in acc.Tags()["scalars"]}
+    with open(out / "metrics.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    checked = 0
+    for row in rows:
+        step = int(row["env_steps"])
+        for col, text in row.items():
+            if col in ("seed", "env_steps") or text == "":
+                continue
+            tag = col if col in ("iteration", "wall_s", "sps") else f"seed{row['seed']}/{col}"
+            assert math.isclose(scalars[tag][step], float(text), rel_tol=1e-5, abs_tol=1e-6), (tag, step)
+            checked += 1
+    assert checked > 100 and "seed1/eval_return" in scalars and "seed0/approx_kl" in scalars
+    (image,) = acc.Images("learning_curve")
+    assert image.step == 120 and image.width > 100
+    config = acc.Tensors("config/text_summary")[0].tensor_proto.string_val[0].decode()
+    assert config == "```toml\n" + (out / "config.toml").read_text() + "\n```"
+
+
 def test_eval_of_builtin_policies_writes_json_with_confidence_intervals(tmp_path, capsys):
     out = tmp_path / "eval.json"
     assert main(["eval", "--policy", "random", "hover", "--episodes", "20", "--json", str(out), *SMALL]) == 0

@@ -10,6 +10,11 @@ begun the next one (RelayEnv's same-step autoreset) and the following `reset()` 
 episode's first observation, so episode k here is episode k of `RelayEnv(config, 1, seed=s)`
 and world i of `RelayVectorEnv.reset(seed=s)` is `RelayGymEnv.reset(seed=s + i)`, exactly as
 Gymnasium's `SyncVectorEnv` (same-step autoreset) would batch it.
+
+Rendering: `render_mode="rgb_array"` (both; `gymnasium.make(..., render_mode="rgb_array_list")`
+adds Gymnasium's RenderCollection) draws the world with the off-screen renderer
+(tirelay.live_render): `render()` returns an RGB (render_size, render_size, 3) uint8 image,
+the vector env a tuple of them, one per world (or per world of `render_worlds`).
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ from tirelay.config import RelayConfig
 from tirelay.env import RelayEnv
 from tirelay.interop import (as_actions, episode_metrics, fresh_seed, numpy_views, scalars,
                              step_metrics, uav_action_space, uav_observation_space)
+from tirelay.live_render import DEFAULT_SIZE, RENDER_FPS, LiveView, check_render_mode
 
 
 def joint_observation_space(config: RelayConfig) -> gym.spaces.Box:
@@ -38,11 +44,6 @@ def joint_action_space(config: RelayConfig) -> gym.spaces.Box:
     return batch_space(uav_action_space(config), config.n_uavs)
 
 
-def _check_render_mode(render_mode: str | None, allowed: list[str]) -> None:
-    if render_mode is not None and render_mode not in allowed:
-        raise ValueError(f"render_mode must be None or one of {allowed}, got {render_mode!r}")
-
-
 class RelayGymEnv(gym.Env):
     """One relay world as a Gymnasium env with a joint action.
 
@@ -51,15 +52,18 @@ class RelayGymEnv(gym.Env):
     reward: the team reward (float); terminated: every UAV is dead; truncated: max_steps.
     info: this step's metrics (INFO_DOC, Python scalars); at an episode's end also its
     totals (`episode_return`, `episode_length`, `episode_<term>`, `episode_coverage`, ...).
-    At an episode's end the observation is the final one.
+    At an episode's end the observation is the final one. render(): the world now, RGB
+    (render_size, render_size, 3) uint8 (after an episode's last step: its final state).
     """
 
-    metadata: dict[str, Any] = {"render_modes": []}
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": RENDER_FPS}
 
-    def __init__(self, config: RelayConfig | None = None, render_mode: str | None = None) -> None:
-        _check_render_mode(render_mode, self.metadata["render_modes"])
+    def __init__(self, config: RelayConfig | None = None, render_mode: str | None = None,
+                 render_size: int = DEFAULT_SIZE) -> None:
+        check_render_mode(render_mode, self.metadata["render_modes"])
         self.render_mode = render_mode
         self._sim = RelayEnv(config, 1, seed=0)
+        self._view = LiveView(self._sim, [0], render_size) if render_mode else None
         self.config = cfg = self._sim.config
         self.observation_space = joint_observation_space(cfg)
         self.action_space = joint_action_space(cfg)
@@ -74,20 +78,25 @@ class RelayGymEnv(gym.Env):
         """Start an episode: (obs (N, obs_dim) float32, {})."""
         super().reset(seed=seed)
         if seed is not None:
-            obs, _ = self._sim.reset(seed=seed)
+            obs, state = self._sim.reset(seed=seed)
         elif not self._seeded:
-            obs, _ = self._sim.reset(seed=fresh_seed(self.np_random))
+            obs, state = self._sim.reset(seed=fresh_seed(self.np_random))
         elif self._ended:
-            obs = self._res.obs  # the step that ended the last episode began this one
+            obs, state = self._res.obs, self._res.state  # the step that ended the last episode began this one
         else:
-            obs, _ = self._sim.reset()
+            obs, state = self._sim.reset()
         self._seeded, self._ended = True, False
+        if self._view is not None:
+            self._view.reset(state)
         return obs[0].numpy().copy(), {}
 
     def step(self, action):
         """One step with `action` (N, 3): (obs, reward, terminated, truncated, info)."""
         self._actions[0] = as_actions(action, self._actions.shape[1:])
-        v = self._views(self._sim.step(self._actions_t))
+        res = self._sim.step(self._actions_t)
+        if self._view is not None:
+            self._view.step(res)
+        v = self._views(res)
         info = scalars(step_metrics(v), 0)
         self._ended = bool(v["done"][0])
         if self._ended:
@@ -97,6 +106,13 @@ class RelayGymEnv(gym.Env):
             obs = v["obs"][0].copy()
         terminated = bool(v["terminated"][0].all())
         return obs, float(v["reward"][0]), terminated, bool(v["truncated"][0]), info
+
+    def render(self) -> np.ndarray | None:
+        """The world now: RGB (render_size, render_size, 3) uint8; None without a render_mode."""
+        if self._view is None:
+            gym.logger.warn("render() was called without a render_mode: make the env with render_mode='rgb_array'")
+            return None
+        return self._view.images()[0]
 
     def _views(self, res) -> dict[str, np.ndarray]:
         if res is not self._res:  # RelayEnv returns the same buffers every step
@@ -114,14 +130,23 @@ class RelayVectorEnv(VectorEnv):
     infos follow Gymnasium's same-step convention: per-world metric arrays with `_key` masks
     (False for worlds that just finished), and for those worlds `final_obs` (object array of
     (N, obs_dim) arrays) and `final_info` (the finished step's metrics and the episode totals).
+    render(): a tuple of RGB images, one per world of `render_worlds` (default: every world;
+    each costs a few ms per rendered step).
     """
 
-    metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+    metadata: dict[str, Any] = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"],
+                                "render_fps": RENDER_FPS}
 
-    def __init__(self, num_envs: int, config: RelayConfig | None = None, seed: int | None = None) -> None:
+    def __init__(self, num_envs: int, config: RelayConfig | None = None, seed: int | None = None,
+                 render_mode: str | None = None, render_worlds: list[int] | None = None,
+                 render_size: int = DEFAULT_SIZE) -> None:
+        check_render_mode(render_mode, self.metadata["render_modes"])
+        self.render_mode = render_mode
         self._sim = RelayEnv(config, num_envs, seed=0)
         self.config = cfg = self._sim.config
         self.num_envs = self._sim.num_worlds
+        worlds = list(range(self.num_envs)) if render_worlds is None else list(render_worlds)
+        self._view = LiveView(self._sim, worlds, render_size) if render_mode else None
         self.single_observation_space = joint_observation_space(cfg)
         self.single_action_space = joint_action_space(cfg)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -142,12 +167,14 @@ class RelayVectorEnv(VectorEnv):
                 super().reset(seed=None)
                 seed = fresh_seed(self.np_random)
         if seed is None:
-            obs, _ = self._sim.reset()
+            obs, state = self._sim.reset()
         else:
             seeds = self._world_seeds(seed)
             super().reset(seed=seeds[0])
-            obs, _ = self._sim.reset(seed=seeds)
+            obs, state = self._sim.reset(seed=seeds)
         self._seeded = True
+        if self._view is not None:
+            self._view.reset(state)
         return obs.numpy().copy(), {}
 
     def _world_seeds(self, seed: int | list[int]) -> list[int]:
@@ -163,7 +190,10 @@ class RelayVectorEnv(VectorEnv):
         """Step every world with `actions` (num_envs, N, 3): (obs, rewards, terminations, truncations, infos)."""
         if not isinstance(actions, torch.Tensor):
             actions = torch.from_numpy(as_actions(actions, self.action_space.shape, "actions"))
-        v = self._views(self._sim.step(actions))
+        res = self._sim.step(actions)
+        if self._view is not None:
+            self._view.step(res)
+        v = self._views(res)
         done = v["done"].copy()
         infos: dict[str, Any] = {}
         live = ~done
@@ -181,6 +211,14 @@ class RelayVectorEnv(VectorEnv):
             infos["final_info"], infos["_final_info"] = final_info, done.copy()
         return (v["obs"].copy(), v["reward"].astype(np.float64), v["terminated"].all(axis=1),
                 v["truncated"].copy(), infos)
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """The worlds now: a tuple of RGB (render_size, render_size, 3) uint8 images, one per
+        rendered world; None without a render_mode."""
+        if self._view is None:
+            gym.logger.warn("render() was called without a render_mode: make the env with render_mode='rgb_array'")
+            return None
+        return tuple(self._view.images())
 
     def _views(self, res) -> dict[str, np.ndarray]:
         if res is not self._res:

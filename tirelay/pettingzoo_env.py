@@ -22,6 +22,7 @@ from tirelay.config import RelayConfig
 from tirelay.env import RelayEnv
 from tirelay.interop import (as_actions, episode_metrics, fresh_seed, numpy_views, scalars,
                              state_space, step_metrics, uav_action_space, uav_observation_space)
+from tirelay.live_render import DEFAULT_SIZE, RENDER_FPS, LiveView, check_render_mode
 
 
 class RelayParallelEnv(ParallelEnv):
@@ -38,17 +39,26 @@ class RelayParallelEnv(ParallelEnv):
 
     seed: the simulator seed of the first `reset()` that gets none (None: a random one).
     Later `reset()` calls continue with the next episodes; `reset(seed=s)` restarts seed s.
+    render_mode "rgb_array": render() returns the world now, RGB (render_size, render_size, 3)
+    uint8. "human" is accepted with a warning and renders nothing: there is no window, the
+    renderer is off-screen (`tirelay render` writes MP4s).
     """
 
-    metadata: dict[str, Any] = {"name": "tirelay_relay_v0", "render_modes": [], "is_parallelizable": True}
+    metadata: dict[str, Any] = {"name": "tirelay_relay_v0", "render_modes": ["rgb_array"], "render_fps": RENDER_FPS,
+                                "is_parallelizable": True}
 
     def __init__(self, config: RelayConfig | None = None, seed: int | None = None,
-                 render_mode: str | None = None) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
-                             f"got {render_mode!r}")
+                 render_mode: str | None = None, render_size: int = DEFAULT_SIZE) -> None:
+        if render_mode == "human":
+            import warnings
+
+            warnings.warn("tirelay renders off-screen: render_mode='human' shows nothing; use 'rgb_array' for "
+                          "frames or `tirelay render` for an MP4", stacklevel=2)
+        else:
+            check_render_mode(render_mode, self.metadata["render_modes"])
         self.render_mode = render_mode
         self._sim = RelayEnv(config, 1, seed=0)
+        self._view = LiveView(self._sim, [0], render_size) if render_mode == "rgb_array" else None
         self.config = cfg = self._sim.config
         self.possible_agents = [f"uav_{i}" for i in range(cfg.n_uavs)]
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
@@ -82,6 +92,8 @@ class RelayParallelEnv(ParallelEnv):
         else:
             obs, state = self._sim.reset()
         self._seeded, self._ended = True, False
+        if self._view is not None:
+            self._view.reset(state)
         self._state = state.numpy()
         obs = obs.numpy()
         self.agents = list(self.possible_agents)
@@ -103,6 +115,8 @@ class RelayParallelEnv(ParallelEnv):
             if agent in self.agents:  # a gone agent's action is ignored (the world ignores it too)
                 self._actions[0, i] = as_actions(action, (3,), f"action of {agent}")
         res = self._sim.step(self._actions_t)
+        if self._view is not None:
+            self._view.step(res)
         if res is not self._res:  # RelayEnv returns the same buffers every step
             self._res, self._v = res, numpy_views(res)
         v = self._v
@@ -128,13 +142,18 @@ class RelayParallelEnv(ParallelEnv):
         """The global state (state_dim,) float32 (at an episode's end: its final state)."""
         return self._state[0].copy()
 
+    def render(self) -> np.ndarray | None:
+        """The world now: RGB (render_size, render_size, 3) uint8; None without 'rgb_array'."""
+        return None if self._view is None else self._view.images()[0]
+
 
 def parallel_env(config: RelayConfig | None = None, seed: int | None = None,
-                 render_mode: str | None = None) -> RelayParallelEnv:
+                 render_mode: str | None = None, render_size: int = DEFAULT_SIZE) -> RelayParallelEnv:
     """PettingZoo's conventional constructor name for the parallel env."""
-    return RelayParallelEnv(config, seed, render_mode)
+    return RelayParallelEnv(config, seed, render_mode, render_size)
 
 
-def env(config: RelayConfig | None = None, seed: int | None = None, render_mode: str | None = None):
+def env(config: RelayConfig | None = None, seed: int | None = None, render_mode: str | None = None,
+        render_size: int = DEFAULT_SIZE):
     """The AEC version of `RelayParallelEnv` (agents act in turn; the world steps after the last)."""
-    return parallel_to_aec(RelayParallelEnv(config, seed, render_mode))
+    return parallel_to_aec(RelayParallelEnv(config, seed, render_mode, render_size))

@@ -25,9 +25,16 @@ def _fmt(v) -> str:
 
 class MetricsLog:
     """Appends rows to `metrics.csv`; on resume, drops rows past the checkpoint's iteration
-    (a killed run may have logged iterations its last checkpoint does not hold)."""
+    (a killed run may have logged iterations its last checkpoint does not hold).
 
-    def __init__(self, run_dir: Path, resume_iteration: int | None = None, tensorboard: bool = False) -> None:
+    With `tensorboard`, the same numbers go to TensorBoard events in run_dir/tensorboard,
+    at step = env_steps (world-steps per replica): every metric column as `seed{S}/{column}`,
+    `iteration`, `wall_s` and `sps` per iteration, `config` (the run's config.toml) as text,
+    and `learning_curve` as an image when the run ends (`image`). On resume, events past the
+    checkpoint (`resume_env_steps`) are purged, as the CSV rows are."""
+
+    def __init__(self, run_dir: Path, resume_iteration: int | None = None, tensorboard: bool = False,
+                 resume_env_steps: int | None = None, config_text: str = "") -> None:
         self.path = Path(run_dir) / "metrics.csv"
         if resume_iteration is not None and self.path.exists():
             with open(self.path, newline="") as f:
@@ -39,7 +46,12 @@ class MetricsLog:
             atomic_write_text(self.path, buf.getvalue())
         elif not self.path.exists() or resume_iteration is None:
             atomic_write_text(self.path, ",".join(COLUMNS) + "\n")
-        self.tb = open_tensorboard(run_dir) if tensorboard else None
+        self.tb = None
+        if tensorboard:
+            purge = None if resume_env_steps is None else resume_env_steps + 1
+            self.tb = open_tensorboard(run_dir, purge)
+            if config_text:
+                self.tb.add_text("config", "```toml\n" + config_text + "\n```", resume_env_steps or 0)
 
     def write(self, iteration: int, seeds: list[int], env_steps: int, wall_s: float, sps: float,
               metrics: dict[str, list[float]]) -> None:
@@ -57,7 +69,18 @@ class MetricsLog:
                     v = metrics[k][s]
                     if not math.isnan(v):
                         self.tb.add_scalar(f"seed{seed}/{k}", v, env_steps)
+            self.tb.add_scalar("iteration", iteration, env_steps)
+            self.tb.add_scalar("wall_s", wall_s, env_steps)
             self.tb.add_scalar("sps", sps, env_steps)
+            self.tb.flush()
+
+    def image(self, tag: str, png: Path, step: int) -> None:
+        """A PNG the run wrote (learning_curve.png) as a TensorBoard image, if TensorBoard is on."""
+        if self.tb is not None:
+            import cv2
+
+            bgr = cv2.imread(str(png), cv2.IMREAD_COLOR)
+            self.tb.add_image(tag, bgr[:, :, ::-1].copy(), step, dataformats="HWC")
             self.tb.flush()
 
     def close(self) -> None:
@@ -65,7 +88,7 @@ class MetricsLog:
             self.tb.close()
 
 
-def open_tensorboard(run_dir: Path):
+def open_tensorboard(run_dir: Path, purge_step: int | None = None):
     try:
         import tensorboard  # noqa: F401
         from torch.utils.tensorboard import SummaryWriter
@@ -73,7 +96,7 @@ def open_tensorboard(run_dir: Path):
         raise ValueError("--tensorboard needs the tensorboard package, which is not installed "
                          "(pip install tensorboard), or leave --tensorboard off: metrics.csv has the same "
                          "numbers") from None
-    return SummaryWriter(str(Path(run_dir) / "tensorboard"))
+    return SummaryWriter(str(Path(run_dir) / "tensorboard"), purge_step=purge_step)
 
 
 def read_metrics(path: Path) -> list[dict[str, str]]:

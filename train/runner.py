@@ -119,8 +119,10 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
             print(f"pretrained on the heuristic (return {fit['heuristic_return']:.1f}): action MSE "
                   f"{fit['bc_mse']:.4f}, value MSE {fit['value_mse']:.4f}", file=sys.stderr)
     interrupts.raise_if_requested()
-    log = MetricsLog(run_dir, resume_iteration=learner.iteration if payload is not None else None,
-                     tensorboard=tc.tensorboard)
+    resumed = payload is not None
+    log = MetricsLog(run_dir, resume_iteration=learner.iteration if resumed else None, tensorboard=tc.tensorboard,
+                     resume_env_steps=learner.env_steps if resumed else None,
+                     config_text=(run_dir / "config.toml").read_text())
     seeds = tc.seed_list
     from tqdm import tqdm
 
@@ -159,7 +161,8 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
             bar.close()
             if saved_at != learner.iteration:  # the final one, unless the last iteration just wrote it
                 save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
-            plot_learning_curve(run_dir, title=f"{tc.algo} ({tc.seeds} seed{'s' if tc.seeds > 1 else ''})")
+            png = plot_learning_curve(run_dir, title=f"{tc.algo} ({tc.seeds} seed{'s' if tc.seeds > 1 else ''})")
+            log.image("learning_curve", png, learner.env_steps)
     finally:
         bar.close()
         log.close()
