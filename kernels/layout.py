@@ -16,10 +16,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tirelay.config import NFZ_MODES, RelayConfig
+from tirelay.spec import FSPL_KM_GHZ_DB, N_ACC, N_TERMS
 
 # ---- int parameter slots -------------------------------------------------
 _IP_NAMES = [
-    "N", "M", "K", "C", "D", "S", "OBS_NFZ", "MODE", "MAX_STEPS", "SPAWN_TRIES",
+    "N", "M", "K", "C", "D", "DS", "OBS_NFZ", "MODE", "MAX_STEPS", "SPAWN_TRIES",
     "K_LO", "K_HI",
 ]
 # float parameter slots (order = RelayConfig field names)
@@ -33,7 +34,6 @@ FP_FIELDS = [
 ]
 FP = {name: i for i, name in enumerate(FP_FIELDS + ["fspl_const_db"])}
 
-N_ACC = 12  # accumulators: return, 7 terms, coverage, connectivity, energy, nfz violations
 
 # (buffer, name, per-world shape as a function of dims)
 _REGIONS = [
@@ -62,7 +62,7 @@ _REGIONS = [
     ("is_", "episode_length", lambda d: ()),
     # float32 outputs
     ("fo", "obs", lambda d: (d["N"], d["D"])),
-    ("fo", "state", lambda d: (d["S"],)),
+    ("fo", "state", lambda d: (d["DS"],)),
     ("fo", "reward", lambda d: ()),
     ("fo", "r_dist", lambda d: ()),
     ("fo", "r_comm", lambda d: ()),
@@ -78,9 +78,9 @@ _REGIONS = [
     ("fo", "p_ug", lambda d: (d["N"], d["M"])),
     ("fo", "p_uu", lambda d: (d["N"], d["N"])),
     ("fo", "final_obs", lambda d: (d["N"], d["D"])),
-    ("fo", "final_state", lambda d: (d["S"],)),
+    ("fo", "final_state", lambda d: (d["DS"],)),
     ("fo", "episode_return", lambda d: ()),
-    ("fo", "episode_terms", lambda d: (7,)),
+    ("fo", "episode_terms", lambda d: (N_TERMS,)),
     ("fo", "episode_coverage", lambda d: ()),
     ("fo", "episode_connectivity", lambda d: ()),
     ("fo", "episode_energy_mah", lambda d: ()),
@@ -119,7 +119,7 @@ class Layout:
     def __post_init__(self) -> None:
         c, W = self.config, self.num_worlds
         self.dims = {"N": c.n_uavs, "M": c.n_ground, "K": c.k_max, "C": c.explore_cells,
-                     "D": c.obs_dim, "S": c.state_dim}
+                     "D": c.obs_dim, "DS": c.state_dim}
         self.sizes = {"fs": 0, "is_": 0, "fo": 0, "bo": 0}
         for buf, name, shape_fn in _REGIONS:
             shape = tuple(shape_fn(self.dims))
@@ -143,5 +143,5 @@ class Layout:
 
     def float_params(self) -> np.ndarray:
         c = self.config
-        derived = [20.0 * math.log10(c.freq_ghz) + 92.45]  # fspl_const_db
+        derived = [20.0 * math.log10(c.freq_ghz) + FSPL_KM_GHZ_DB]  # fspl_const_db
         return np.array([float(getattr(c, n)) for n in FP_FIELDS] + derived, dtype=np.float64)

@@ -11,7 +11,7 @@ MODE_DESTROY = 2
 INF = 1e300
 
 # int slots, as compile-time constants
-I_N, I_M, I_K, I_C, I_D, I_S = IP["N"], IP["M"], IP["K"], IP["C"], IP["D"], IP["S"]
+I_N, I_M, I_K, I_C, I_D, I_DS = IP["N"], IP["M"], IP["K"], IP["C"], IP["D"], IP["DS"]
 I_OBS_NFZ, I_MODE, I_MAX_STEPS, I_TRIES = IP["OBS_NFZ"], IP["MODE"], IP["MAX_STEPS"], IP["SPAWN_TRIES"]
 I_K_LO, I_K_HI = IP["K_LO"], IP["K_HI"]
 O = {name[4:].lower(): idx for name, idx in IP.items() if name.startswith("OFF_")}

@@ -44,7 +44,3 @@ def ensure_taichi(arch: str = "cpu"):
         )
     _ARCH = arch
     return ti
-
-
-def current_arch() -> str | None:
-    return _ARCH

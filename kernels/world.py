@@ -10,9 +10,11 @@ from tirelay import rng as R
 from tirelay.kernels.layout import FP, IP
 from tirelay.kernels.links import air_air_links, air_ground_links, relay_connectivity
 from tirelay.kernels.regions import (I_C, I_D, I_K, I_K_HI, I_K_LO, I_M, I_MAX_STEPS, I_MODE, I_N,
-                                     I_OBS_NFZ, I_S, I_TRIES, INF, MODE_BLOCK, MODE_DESTROY, O, f32, u8)
+                                     I_OBS_NFZ, I_DS, I_TRIES, INF, MODE_BLOCK, MODE_DESTROY, O, f32, u8)
 from tirelay.kernels.rng import TWO_PI, draw_bits, uniform, world_key
 from tirelay.kernels.runtime import ti
+from tirelay.spec import (ACC_CONNECTIVITY, ACC_COVERAGE, ACC_ENERGY, ACC_NFZ, ACC_RETURN, ACC_TERMS, N_ACC,
+                          N_TERMS)
 
 @ti.func
 def nfz_inside(fs: ti.template(), ip: ti.template(), w, n_zones, x, y) -> ti.i32:
@@ -79,15 +81,15 @@ def reset_world(w, fs: ti.template(), is_: ti.template(), bo: ti.template(), fp:
         fs[ov + 1] = f32(speed * ti.sin(heading))
     for c in range(C * C):
         is_[ip[O["explore"]] + w * C * C + c] = 0
-    for a in range(12):
-        fs[ip[O["acc"]] + w * 12 + a] = f32(0.0)
+    for a in range(N_ACC):
+        fs[ip[O["acc"]] + w * N_ACC + a] = f32(0.0)
     is_[ip[O["t"]] + w] = 0
 
 
 @ti.func
 def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template()):
     """Observations and global state from the current state; `fresh`: first of an episode."""
-    N, M, K, D, S = ip[I_N], ip[I_M], ip[I_K], ip[I_D], ip[I_S]
+    N, M, K, D, DS = ip[I_N], ip[I_M], ip[I_K], ip[I_D], ip[I_DS]
     n_zones = is_[ip[O["nfz_count"]] + w]
     t_frac = f32(ti.cast(is_[ip[O["t"]] + w], ti.f64) / ti.cast(ip[I_MAX_STEPS], ti.f64))
     p_lo, p_hi, cap = fp[FP["power_min_dbm"]], fp[FP["power_max_dbm"]], fp[FP["battery_mah"]]
@@ -142,7 +144,7 @@ def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.temp
                 else:
                     for e in range(4):
                         fo[base + 4 * s + e] = f32(0.0)
-    so = ip[O["state"]] + w * S
+    so = ip[O["state"]] + w * DS
     for a in range(2 * N):
         fo[so + a] = fs[o_pos + a]
     for a in range(2 * M):
@@ -324,8 +326,8 @@ def step_world(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo:
     fo[ip[O["energy_mah"]] + w] = f32(energy)
     is_[ip[O["live_uavs"]] + w] = live
     is_[ip[O["nfz_violations"]] + w] = n_inside
-    o_acc = ip[O["acc"]] + w * 12
-    for a in ti.static(range(12)):
+    o_acc = ip[O["acc"]] + w * N_ACC
+    for a in ti.static(range(N_ACC)):
         fs[o_acc + a] = f32(ti.cast(fs[o_acc + a], ti.f64) + ti.cast(f32(terms[a]), ti.f64))
 
     write_obs_state(w, 0, fs, is_, fo, bo, fp, ip)
@@ -339,20 +341,20 @@ def step_world(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo:
 @ti.func
 def finish_episode(w, length, fs: ti.template(), is_: ti.template(), fo: ti.template(), ip: ti.template()):
     """Keep the finished episode's last observation, state and totals."""
-    N, D, S = ip[I_N], ip[I_D], ip[I_S]
+    N, D, DS = ip[I_N], ip[I_D], ip[I_DS]
     for a in range(N * D):
         fo[ip[O["final_obs"]] + w * N * D + a] = fo[ip[O["obs"]] + w * N * D + a]
-    for a in range(S):
-        fo[ip[O["final_state"]] + w * S + a] = fo[ip[O["state"]] + w * S + a]
-    o_acc = ip[O["acc"]] + w * 12
-    fo[ip[O["episode_return"]] + w] = fs[o_acc]
-    for k in range(7):
-        fo[ip[O["episode_terms"]] + w * 7 + k] = fs[o_acc + 1 + k]
+    for a in range(DS):
+        fo[ip[O["final_state"]] + w * DS + a] = fo[ip[O["state"]] + w * DS + a]
+    o_acc = ip[O["acc"]] + w * N_ACC
+    fo[ip[O["episode_return"]] + w] = fs[o_acc + ACC_RETURN]
+    for k in range(N_TERMS):
+        fo[ip[O["episode_terms"]] + w * N_TERMS + k] = fs[o_acc + ACC_TERMS + k]
     n = ti.cast(length, ti.f64)
-    fo[ip[O["episode_coverage"]] + w] = f32(fs[o_acc + 8] / n)
-    fo[ip[O["episode_connectivity"]] + w] = f32(fs[o_acc + 9] / n)
-    fo[ip[O["episode_energy_mah"]] + w] = fs[o_acc + 10]
-    fo[ip[O["episode_nfz_violations"]] + w] = fs[o_acc + 11]
+    fo[ip[O["episode_coverage"]] + w] = f32(fs[o_acc + ACC_COVERAGE] / n)
+    fo[ip[O["episode_connectivity"]] + w] = f32(fs[o_acc + ACC_CONNECTIVITY] / n)
+    fo[ip[O["episode_energy_mah"]] + w] = fs[o_acc + ACC_ENERGY]
+    fo[ip[O["episode_nfz_violations"]] + w] = fs[o_acc + ACC_NFZ]
     is_[ip[O["episode_length"]] + w] = length
 
 

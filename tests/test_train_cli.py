@@ -138,3 +138,16 @@ def test_a_preset_sits_under_explicit_flags(tmp_path):
     assert (tc.features, tc.pretrain, tc.shield, tc.critic_lr, tc.log_std_init) == ("rich", "heuristic", True, 1e-3, -1.0)
     with pytest.raises(SystemExit):
         build_parser().parse_args(["train", "--preset", "nope", "--out", str(tmp_path / "x")])
+
+
+def test_set_takes_train_fields_too_in_train_and_refuses_them_elsewhere(tmp_path, capsys):
+    out = tmp_path / "run"
+    argv = ["train", "--algo", "mappo", "--steps", "40", "--out", str(out), "--set", "lr=0.002", "--set", "hidden=8",
+            "--eval-every", "0", *TINY, *SMALL]
+    assert main(argv) == 0
+    env, table = read_run_config(out / "config.toml")
+    assert table["lr"] == 0.002 and table["hidden"] == 8 and env.n_uavs == 2
+    assert main(["rollout", "--set", "lr=0.002"]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "tirelay rollout: error: lr is a TrainConfig field: it sets how `tirelay train` learns, not the world this "
+        "command runs")

@@ -45,24 +45,24 @@ def test_mappo_refuses_a_nonzero_epsilon():
 
 
 def test_share_of_replaced_actions_matches_epsilon_per_replica():
-    from tirelay.train.learner import Learner
+    from tirelay.train.learner import MAPPO
 
     eps = 0.3
     tc = TrainConfig(eps=eps, eps_decay=1.0, eps_min=0.0, worlds=128, seeds=2, rollout_steps=20, hidden=8,
                      layers=1, eps_correction="mixture")
-    learner = Learner(SMALL_ENV, tc)
+    learner = MAPPO(SMALL_ENV, tc)
     learner.collect()
-    rep = learner.replaced.flatten(1).float()  # (S, N*T*W)
+    rep = learner.ro.replaced.flatten(1).float()  # (S, N*T*W)
     n = rep.shape[1]
     bound = 4 * math.sqrt(eps * (1 - eps) / n)
     for s in range(2):
         assert abs(float(rep[s].mean()) - eps) < bound, (s, float(rep[s].mean()))
     # replaced actions are uniform over the box: inside it, centred, variance 1/3
-    a = learner.act[learner.replaced]
+    a = learner.ro.act[learner.ro.replaced]
     assert bool((a.abs() <= 1).all())
     assert float(a.mean().abs()) < 0.03 and abs(float(a.var()) - 1 / 3) < 0.03
     # and the recorded behaviour density is the mixture at this ε
     # written out: U = 1/8 on the box [-1, 1]^3 (every recorded action here is inside it)
-    inside = (learner.act.abs() <= 1).all(-1)
-    want = torch.log(eps / 8 + (1 - eps) * learner.logp.double().exp()).float()
-    torch.testing.assert_close(learner.logb[inside], want[inside], rtol=1e-5, atol=1e-5)
+    inside = (learner.ro.act.abs() <= 1).all(-1)
+    want = torch.log(eps / 8 + (1 - eps) * learner.ro.logp.double().exp()).float()
+    torch.testing.assert_close(learner.ro.logb[inside], want[inside], rtol=1e-5, atol=1e-5)

@@ -7,7 +7,7 @@ from tirelay.policies import make_policy
 from tirelay.train.checkpoint import TrainedPolicy, replica_actor
 from tirelay.train.config import TrainConfig
 from tirelay.train.evaluate import evaluate
-from tirelay.train.learner import Learner
+from tirelay.train.learner import MAPPO
 
 SMALL = RelayConfig(n_uavs=2, n_ground=3, max_steps=50)
 
@@ -16,7 +16,7 @@ def test_mappo_beats_random_by_a_clear_margin_after_100k_world_steps():
     # ~7 s: 100k world-steps (31 iterations of 25 steps x 128 worlds); the evaluated return is
     # ~90-100 against random's ~49 (measured over seeds 0-3)
     tc = TrainConfig(algo="mappo", steps=100_000, worlds=128, rollout_steps=25, seed=0)
-    learner = Learner(SMALL, tc)
+    learner = MAPPO(SMALL, tc)
     while learner.env_steps < tc.steps:
         learner.iterate()
     payload = {"env_config": SMALL.to_dict(), "train_config": tc.to_dict(),

@@ -7,7 +7,7 @@ import torch
 
 from tirelay.config import RelayConfig
 from tirelay.train.config import TrainConfig
-from tirelay.train.learner import Learner
+from tirelay.train.learner import MAPPO
 from tirelay.train.pretrain import pretrain_from_heuristic
 
 # max_steps=10 so the three iterations cross truncations; destroy mode and small batteries
@@ -17,7 +17,7 @@ BASE = dict(worlds=16, rollout_steps=8, epochs=2, minibatches=2, hidden=16, step
 
 
 def run(tc: TrainConfig, iterations: int = 3):
-    learner = Learner(ENV, tc)
+    learner = MAPPO(ENV, tc)
     if tc.pretrain == "heuristic":  # what the runner does before the first iteration
         pretrain_from_heuristic(learner)
     metrics = [learner.iterate() for _ in range(iterations)]
@@ -38,7 +38,7 @@ def test_a_population_replica_equals_its_solo_run(variant):
     k_a = 1 if pop.actor.shared else ENV.n_uavs
     for p_pop, p_solo in zip(pop.actor.parameters(), solo.actor.parameters(), strict=True):
         torch.testing.assert_close(p_pop[k_a:2 * k_a], p_solo, rtol=1e-5, atol=1e-6)
-    k_c = pop.C
+    k_c = pop.n_critics
     for p_pop, p_solo in zip(pop.critic.parameters(), solo.critic.parameters(), strict=True):
         torch.testing.assert_close(p_pop[k_c:2 * k_c], p_solo, rtol=1e-5, atol=1e-6)
     for mp, ms in zip(pop_m, solo_m):

@@ -17,7 +17,7 @@ from tirelay.train.config import TrainConfig
 from tirelay.train.eval_curve import CURVE_SEED, EvalCurve
 from tirelay.train.evaluate import evaluate
 from tirelay.train.features import distance_potential
-from tirelay.train.learner import Learner
+from tirelay.train.learner import MAPPO
 from tirelay.train.logger import training_curve
 from tirelay.train.pretrain import pretrain_from_heuristic
 from tirelay.train.runner import train
@@ -27,27 +27,27 @@ BASE = dict(algo="mappo", worlds=16, rollout_steps=8, epochs=2, minibatches=2, h
 
 
 def test_shaping_adds_gamma_phi_next_minus_phi_and_telescopes_over_an_episode():
-    learner = Learner(ENV, TrainConfig(**BASE, shaping=3.0, gamma=1.0))
+    learner = MAPPO(ENV, TrainConfig(**BASE, shaping=3.0, gamma=1.0))
     learner.collect()  # T = max_steps: one whole episode of every world, truncated at the last step
-    extra = learner._shaped_reward() - learner.reward
-    phi0 = distance_potential(learner.state[:, 0], ENV)
-    phi_end = distance_potential(learner.final_state[:, -1], ENV)
-    assert bool(learner.truncated[:, -1].all())
+    extra = learner._shaped_reward() - learner.ro.reward
+    phi0 = distance_potential(learner.ro.state[:, 0], ENV)
+    phi_end = distance_potential(learner.ro.final_state[:, -1], ENV)
+    assert bool(learner.ro.truncated[:, -1].all())
     torch.testing.assert_close(extra.sum(1), 3.0 * (phi_end - phi0), atol=1e-4, rtol=1e-4)
     assert float(extra.abs().max()) > 1e-3  # the UAVs moved, so the potential changed
 
 
 def test_no_shaping_leaves_the_reward_as_is():
-    learner = Learner(ENV, TrainConfig(**BASE))
+    learner = MAPPO(ENV, TrainConfig(**BASE))
     learner.collect()
-    assert learner._shaped_reward() is learner.reward
+    assert learner._shaped_reward() is learner.ro.reward
 
 
 def test_the_kickstart_clones_the_heuristic():
     cfg = RelayConfig(max_steps=40)
     tc = TrainConfig(algo="mappo", worlds=16, seeds=1, features="rich", pretrain="heuristic", pretrain_worlds=256,
                      pretrain_epochs=30)
-    learner = Learner(cfg, tc)
+    learner = MAPPO(cfg, tc)
     env = RelayEnv(cfg, 64, seed=12345)  # worlds the pretraining never saw
     heur = make_policy("heuristic", cfg)
     low, span = learner.low, learner.span

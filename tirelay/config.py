@@ -339,14 +339,15 @@ class RelayConfig:
                 raise ValueError(f"--set expects key=value, got {a!r}")
             key, raw = a.split("=", 1)
             key = key.strip()
-            changes[key] = _coerce(key, _parse_value(raw.strip()))
+            changes[key] = _coerce(key, parse_value(raw.strip()))
         return self.replace(**changes)
 
 
 _FIELD_TYPES = {f.name: f.type for f in fields(RelayConfig)}
 
 
-def _parse_value(raw: str) -> Any:
+def parse_value(raw: str) -> Any:
+    """A `--set` value: TOML syntax (5, 1e-3, [1, 13], true), or a bare word as a string."""
     try:
         return tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:

@@ -15,11 +15,6 @@ from tirelay.types import TERM_NAMES, StepResult
 # Per-world metrics of one step (INFO_DOC), as they appear in the interfaces' infos.
 STEP_FLOAT_KEYS = (*TERM_NAMES, "coverage", "connectivity", "energy_mah")
 STEP_INT_KEYS = ("live_uavs", "nfz_violations")
-# Totals of a finished episode, added to the info of its last step. Terms are summed over
-# the episode; coverage and connectivity are means (INFO_DOC).
-EPISODE_FLOAT_KEYS = ("episode_return", *(f"episode_{n}" for n in TERM_NAMES), "episode_coverage",
-                      "episode_connectivity", "episode_energy_mah", "episode_nfz_violations")
-EPISODE_INT_KEYS = ("episode_length",)
 
 
 def uav_observation_space(config: RelayConfig) -> spaces.Box:

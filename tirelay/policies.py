@@ -13,6 +13,7 @@ import math
 import torch
 
 from tirelay.config import RelayConfig
+from tirelay.spec import FSPL_KM_GHZ_DB
 from tirelay.types import POLICIES
 
 
@@ -67,7 +68,7 @@ class HeuristicPolicy:
     def _budget_power(self, d_m: torch.Tensor) -> torch.Tensor:
         """Power (dBm) that puts a link of distance d_m at rssi_th + margin."""
         c = self.c
-        fspl = 20 * torch.log10(d_m.clamp_min(1.0) / 1000) + 20 * math.log10(c.freq_ghz) + 92.45
+        fspl = 20 * torch.log10(d_m.clamp_min(1.0) / 1000) + 20 * math.log10(c.freq_ghz) + FSPL_KM_GHZ_DB
         p = c.rssi_th_dbm + self.margin_db + fspl - c.g_ant_db
         return p.clamp(c.power_min_dbm, c.power_max_dbm)
 

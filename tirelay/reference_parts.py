@@ -11,6 +11,7 @@ import numpy as np
 
 from tirelay import rng
 from tirelay.config import RelayConfig
+from tirelay.spec import FSPL_KM_GHZ_DB
 
 # ------------------------------------------------------------------ geometry
 
@@ -46,7 +47,7 @@ def explore_cell(xy: np.ndarray, cells: int) -> tuple[np.ndarray, np.ndarray]:
 
 def fspl_db(d_m: np.ndarray, freq_ghz: float) -> np.ndarray:
     """Free-space path loss (dB) at distance d_m metres."""
-    return 20.0 * np.log10(d_m / 1000.0) + 20.0 * np.log10(freq_ghz) + 92.45
+    return 20.0 * np.log10(d_m / 1000.0) + 20.0 * np.log10(freq_ghz) + FSPL_KM_GHZ_DB
 
 
 def shadowing_db(sigma_db: float, bits: np.ndarray) -> np.ndarray:

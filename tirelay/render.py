@@ -21,6 +21,9 @@ a legend, a visit-count scale and the UAV colours.
 Speed: the map background (explore shading with the zones blended in) is kept per world
 and episode and only the cells whose count changed are redrawn; links are drawn as
 alpha masks and blended once per kind per frame.
+
+The parts (colours, fonts, the tile layout, drawing primitives, per-frame history) live
+in `tirelay.render_parts`.
 """
 
 from __future__ import annotations
@@ -31,212 +34,13 @@ import cv2
 import numpy as np
 
 from tirelay.config import RelayConfig
-from tirelay.recorder import FRAME_KEYS
+from tirelay.render_parts import (AA, DEAD_BGR, GP_COVERED_BGR, GP_EDGE_BGR, GP_TRAIL_BGR, HEADER_BG, LEGEND,
+                                  LINK_UG_BGR, LINK_UU_BGR, NFZ_BGR, NFZ_FILL_ALPHA, ONE, PAGE_BG, SHIFT,
+                                  VISIT_HIGH_BGR, VISIT_LOW_BGR, Derived, TileLayout, blend_mask, dart,
+                                  dash_segments, draw_cross, fixed_point, grid_shape, put_text, stack_frames,
+                                  text_width, uav_colour)
 
-AA = cv2.LINE_AA
-FONT = cv2.FONT_HERSHEY_SIMPLEX
-SHIFT = 4  # sub-pixel drawing: coordinates carry 4 fractional bits
-ONE = 1 << SHIFT
-
-# Colours are BGR. Links follow the paper's Fig. 9: UAV-GP purple, UAV-UAV green.
-LINK_UG_BGR = (200, 50, 150)
-LINK_UU_BGR = (50, 165, 30)
-NFZ_BGR = (40, 40, 215)
-NFZ_FILL_ALPHA = 0.33
-GP_COVERED_BGR = (0, 180, 240)
-GP_EDGE_BGR = (40, 40, 40)
-GP_TRAIL_BGR = (150, 150, 150)
-DEAD_BGR = (120, 120, 120)
-TEXT_BGR = (30, 30, 30)
-HEADER_BG = (236, 236, 236)
-PAGE_BG = (250, 250, 250)
-VISIT_LOW_BGR = np.array([252, 252, 252], np.float32)  # unvisited cell
-VISIT_HIGH_BGR = np.array([170, 120, 70], np.float32)  # most visited cell (steel blue)
-# Per-UAV colours: far from the link, zone and GP colours (tab10 without red/green/purple/orange).
-UAV_BGR = [(180, 119, 31), (194, 119, 227), (75, 86, 140), (207, 190, 23), (120, 40, 0), (34, 189, 188),
-           (128, 128, 0), (0, 84, 160), (255, 160, 90), (90, 60, 30), (170, 170, 60), (160, 110, 230),
-           (60, 120, 190), (140, 180, 40), (200, 200, 120), (20, 60, 110)]
-
-
-def uav_colour(i: int) -> tuple[int, int, int]:
-    return UAV_BGR[i % len(UAV_BGR)]
-
-
-def stack_frames(frames) -> dict[str, np.ndarray]:
-    """A list of Recorder frame dicts (or already-stacked arrays) -> name -> (T, V, ...)."""
-    if isinstance(frames, dict):
-        arrays = frames
-    else:
-        frames = list(frames)
-        if not frames:
-            raise ValueError("no frames to render: record at least one frame")
-        missing = [k for k in FRAME_KEYS if k not in frames[0]]
-        if missing:
-            raise ValueError(f"frame dicts lack {missing}; a frame needs all of {FRAME_KEYS}")
-        arrays = {k: np.stack([np.asarray(f[k]) for f in frames]) for k in FRAME_KEYS}
-    missing = [k for k in FRAME_KEYS if k not in arrays]
-    if missing:
-        raise ValueError(f"frame arrays lack {missing}; need all of {FRAME_KEYS}")
-    T, V = arrays["t"].shape[:2]
-    bad = [k for k in FRAME_KEYS if arrays[k].shape[:2] != (T, V)]
-    if bad:
-        raise ValueError(f"frame arrays {bad} do not share the leading (T, V) = {(T, V)} axes")
-    return arrays
-
-
-def grid_shape(n_tiles: int) -> tuple[int, int]:
-    """(rows, cols) of the tile grid: as square as possible, wider than tall (4 -> 2x2, 3 -> 2x2, 2 -> 1x2)."""
-    cols = math.ceil(math.sqrt(n_tiles))
-    return math.ceil(n_tiles / cols), cols
-
-
-MIN_FONT = 0.34  # Hershey simplex at this scale has ~7 px capitals: the smallest we call readable
-TITLE_TEMPLATE = "world 15  step 1000/1000  episode 10      map 10 x 10 km"
-METRICS_TEMPLATES = (  # the metrics line, or two lines where one would be too small
-    ("reward +0.00 (return +000.0)   coverage 100%   relay connectivity 100%   energy 00.0 mAh (00000 total)",),
-    ("reward +0.00 (return +000.0)   energy 00.0 mAh (00000 total)", "coverage 100%   relay connectivity 100%"))
-LEGEND = (("uav", "UAV (heading)"), ("dead", "dead UAV"), ("gp_cov", "GP covered"), ("gp", "GP not covered"),
-          ("ug", "UAV-GP link"), ("uu", "UAV-UAV link"), ("nfz", "no-fly zone"), ("bat", "battery, dBm"))
-
-
-def _text_w(text: str, scale: float = 1.0) -> int:
-    return cv2.getTextSize(text, FONT, scale, 1)[0][0]
-
-
-def _fit(texts, width: float, scale: float) -> float:
-    """`scale`, raised to MIN_FONT on small tiles, lowered so every text fits `width`."""
-    return min(max(scale, MIN_FONT), width / max(_text_w(t) for t in texts))
-
-
-class TileLayout:
-    """Where things go in a `size` x `size` tile: header (title + metrics), map square,
-    visit scale and UAV names right of it, legend under it. Lengths scale with the tile;
-    fonts too, but never below MIN_FONT where they fit (small tiles get a 2-line metrics
-    header and a 3-column legend)."""
-
-    def __init__(self, size: int) -> None:
-        if not 120 <= size <= 4096:
-            raise ValueError(f"tile size must be in [120, 4096] pixels, got {size}")
-        S = self.size = int(size)
-        self.map_x0 = round(0.025 * S)
-        pad, width = max(2, round(0.01 * S)), S - 2 * self.map_x0
-        self.title_font = _fit([TITLE_TEMPLATE], width, 0.55 * S / 720)
-        one = _fit(METRICS_TEMPLATES[0], width, 0.45 * S / 720)
-        self.metrics_lines = METRICS_TEMPLATES[0] if one >= MIN_FONT else METRICS_TEMPLATES[1]
-        self.metrics_font = _fit(self.metrics_lines, width, 0.45 * S / 720)
-        cap = lambda f: 22 * f  # noqa: E731 - Hershey simplex capital height at scale f
-        self.baselines = [pad + cap(self.title_font)]
-        for _ in self.metrics_lines:
-            self.baselines.append(self.baselines[-1] + 0.8 * cap(self.title_font) + cap(self.metrics_font))
-        self.header_px = round(self.baselines[-1] + 0.9 * cap(self.metrics_font))
-        self.legend_cols = 4 if _fit([t for _, t in LEGEND], width / 4 - 0.07 * S, 0.42 * S / 720) >= MIN_FONT else 3
-        self.legend_font = _fit([t for _, t in LEGEND], width / self.legend_cols - 0.07 * S, 0.42 * S / 720)
-        rows = math.ceil(len(LEGEND) / self.legend_cols)
-        self.legend_row_px = max(0.035 * S, 1.9 * cap(self.legend_font))
-        self.legend_px = round(rows * self.legend_row_px + pad)
-        self.map_px = min(S - self.header_px - self.legend_px, round(0.86 * S))
-        self.map_y0 = self.header_px
-        self.label_font = _fit(["1000"], S - self.map_x0 - self.map_px - 0.05 * S, 0.36 * S / 720)
-
-    def unit(self, frac: float, lo: float = 1.0) -> float:
-        """A length of `frac` map sides in pixels, at least `lo`."""
-        return max(lo, frac * self.map_px)
-
-    def to_px(self, xy: np.ndarray) -> np.ndarray:
-        """Map positions (..., 2) -> pixel-centre coordinates (..., 2) as float (col, row)."""
-        m = self.map_px
-        col = self.map_x0 - 0.5 + xy[..., 0] * m
-        row = self.map_y0 - 0.5 + (1.0 - xy[..., 1]) * m
-        return np.stack([col, row], -1)
-
-    def pixel(self, x: float, y: float) -> tuple[int, int]:
-        """(col, row) of the pixel holding map point (x, y)."""
-        m = self.map_px
-        return int(math.floor(self.map_x0 + x * m)), int(math.floor(self.map_y0 + (1.0 - y) * m))
-
-
-def _fix(p: np.ndarray) -> np.ndarray:
-    """Float pixel coordinates -> int32 fixed point for cv2's `shift` argument."""
-    return np.rint(np.asarray(p, np.float64) * ONE).astype(np.int32)
-
-
-def _text(img, s: str, org, scale: float, colour=TEXT_BGR, thickness: int = 1) -> None:
-    cv2.putText(img, s, (int(org[0]), int(org[1])), FONT, scale, colour, thickness, AA)
-
-
-def _dart(centre: np.ndarray, heading: np.ndarray, r: float) -> np.ndarray:
-    """Arrow-head polygon (4, 2) pointing along `heading` (image coordinates, unit)."""
-    hx, hy = heading
-    nx, ny = -hy, hx
-    shape = np.array([[1.0, 0.0], [-0.7, 0.65], [-0.3, 0.0], [-0.7, -0.65]]) * r
-    return centre + shape[:, :1] * np.array([hx, hy]) + shape[:, 1:] * np.array([nx, ny])
-
-
-def _cross(img, c: np.ndarray, r: float, colour, thickness: int) -> None:
-    for d in (np.array([r, r]), np.array([r, -r])):
-        cv2.line(img, tuple(_fix(c - d)), tuple(_fix(c + d)), colour, thickness, AA, SHIFT)
-
-
-def dash_segments(p0: np.ndarray, p1: np.ndarray, dash: float, gap: float) -> np.ndarray:
-    """Dashes (S, 2, 2) of the segment p0 -> p1 (float px), symmetric about its midpoint,
-    so a dash always covers the midpoint."""
-    d = p1 - p0
-    length = float(np.hypot(d[0], d[1]))
-    if length < 1e-6:
-        return np.zeros((0, 2, 2))
-    u = d / length
-    period = dash + gap
-    n = int((length / 2 + dash / 2) // period)
-    centres = length / 2 + period * np.arange(-n, n + 1)
-    a = np.clip(centres - dash / 2, 0, length)
-    b = np.clip(centres + dash / 2, 0, length)
-    keep = b > a
-    return np.stack([p0 + a[keep, None] * u, p0 + b[keep, None] * u], 1)
-
-
-def _blend_mask(img: np.ndarray, mask: np.ndarray, colour) -> None:
-    """img = img * (1 - a) + colour * a where a = mask / 255, only where mask > 0 (in place)."""
-    pts = cv2.findNonZero(mask)  # (x, y) points; much faster than np.nonzero
-    if pts is None:
-        return
-    pts = pts.reshape(-1, 2)
-    xs, ys = pts[:, 0], pts[:, 1]
-    a = mask[ys, xs].astype(np.uint16)[:, None]
-    col = np.array(colour, np.uint16)[None, :]
-    img[ys, xs] = ((img[ys, xs].astype(np.uint16) * (255 - a) + col * a + 127) // 255).astype(np.uint8)
-
-
-class _Derived:
-    """Per-frame facts that need history: episode starts, headings, running totals."""
-
-    def __init__(self, a: dict[str, np.ndarray], config: RelayConfig) -> None:
-        t, done = a["t"], a["done"].astype(bool)
-        T, V = t.shape
-        new = np.ones((T, V), bool)
-        new[1:] = done[:-1] | (t[1:] <= t[:-1])
-        self.episode = np.cumsum(new, 0) - 1  # (T, V) episode number within the recording
-        idx = np.where(new, np.arange(T)[:, None], 0)
-        self.start = np.maximum.accumulate(idx, 0)  # (T, V) first frame of the frame's episode
-        self.ret = self._episode_cumsum(a["reward"])  # return so far in the episode
-        self.energy = self._episode_cumsum(a["energy_mah"])  # mAh spent so far in the episode
-        # heading: direction of the last motion in the episode, image coordinates (y down)
-        pos = a["uav_pos"].astype(np.float64)
-        head = np.zeros(pos.shape)
-        head[..., 1] = -1.0  # before any motion: north
-        for k in range(1, T):
-            d = pos[k] - pos[k - 1]
-            d[..., 1] *= -1
-            n = np.hypot(d[..., 0], d[..., 1])
-            moved = (n > 1e-7) & ~new[k][:, None]
-            head[k] = np.where(new[k][:, None, None], head[0], head[k - 1])
-            head[k] = np.where(moved[..., None], d / np.maximum(n, 1e-12)[..., None], head[k])
-        self.heading = head
-        self.explore = a["explore"]
-
-    def _episode_cumsum(self, x: np.ndarray) -> np.ndarray:
-        cs = np.cumsum(np.asarray(x, np.float64), 0)
-        before = cs - x
-        return cs - np.take_along_axis(before, self.start, 0)
+__all__ = ["Renderer", "DEAD_BGR", "LINK_UG_BGR", "LINK_UU_BGR", "uav_colour"]
 
 
 class Renderer:
@@ -263,7 +67,7 @@ class Renderer:
             raise ValueError(f"world_ids names {len(self.world_ids)} worlds but the frames hold {self.V}")
         self.L = L = TileLayout(int(size))
         self.trail_steps = int(trail_steps)
-        self.d = _Derived(a, config)
+        self.d = Derived(a, config)
         self.C = a["explore"].shape[-1]
         self.visit_cap = max(2, config.n_uavs * config.max_steps)
         self.uav_px = L.to_px(a["uav_pos"].astype(np.float64))
@@ -341,7 +145,7 @@ class Renderer:
         km = self.config.area_m / 1000
         label = f"map {km:g} x {km:g} km"
         f = L.title_font * 0.85
-        _text(img, label, (S - L.map_x0 - _text_w(label, f), L.baselines[0]), f)
+        put_text(img, label, (S - L.map_x0 - text_width(label, f), L.baselines[0]), f)
         # legend under the map, row by row
         f, fl = L.legend_font, L.label_font
         cols, rh = L.legend_cols, L.legend_row_px
@@ -349,11 +153,11 @@ class Renderer:
         for n, (kind, text) in enumerate(LEGEND):
             c = np.array([x0 + (n % cols) * cw + 0.03 * S, y0 + m + (n // cols + 0.6) * rh])
             self._legend_icon(img, kind, c, 0.016 * S)
-            _text(img, text, (c[0] + 0.03 * S, c[1] + 11 * f), f)
+            put_text(img, text, (c[0] + 0.03 * S, c[1] + 11 * f), f)
         # visit-count scale, right of the map
         bx, bw = x0 + m + 0.02 * S, max(4, round(0.018 * S))
         by0, by1 = y0 + 0.06 * m, y0 + 0.5 * m
-        _text(img, "visits", (bx - 0.01 * S, by0 - 0.012 * S), fl)
+        put_text(img, "visits", (bx - 0.01 * S, by0 - 0.012 * S), fl)
         cap = self.visit_cap
         rows = np.arange(int(by0), int(by1))
         level = 1 - (rows - by0) / (by1 - by0)
@@ -363,43 +167,43 @@ class Renderer:
         for count in (1, 10, 100, 1000):
             if count <= cap:
                 yy = by1 - (by1 - by0) * math.log1p(count) / math.log1p(cap)
-                _text(img, str(count), (bx + bw + 3, yy + 0.006 * S), fl)
+                put_text(img, str(count), (bx + bw + 3, yy + 0.006 * S), fl)
         # UAV colours, below the scale
         for i in range(self.N):
             yy = y0 + 0.58 * m + i * min(0.045 * S, 0.4 * m / max(self.N, 1))
             c = np.array([bx + 0.012 * S, yy])
-            cv2.fillPoly(img, [_fix(_dart(c, np.array([0.0, -1.0]), 0.014 * S))], uav_colour(i), AA, SHIFT)
-            _text(img, f"uav_{i}", (bx + 0.03 * S, yy + 0.006 * S), fl)
+            cv2.fillPoly(img, [fixed_point(dart(c, np.array([0.0, -1.0]), 0.014 * S))], uav_colour(i), AA, SHIFT)
+            put_text(img, f"uav_{i}", (bx + 0.03 * S, yy + 0.006 * S), fl)
         return img
 
     def _legend_icon(self, img, kind: str, c: np.ndarray, r: float) -> None:
         t = max(1, round(0.003 * self.L.size))
         if kind == "uav":
-            pts = _fix(_dart(c, np.array([0.0, -1.0]), r))
+            pts = fixed_point(dart(c, np.array([0.0, -1.0]), r))
             cv2.fillPoly(img, [pts], uav_colour(0), AA, SHIFT)
             cv2.polylines(img, [pts], True, GP_EDGE_BGR, 1, AA, SHIFT)
         elif kind == "dead":
-            _cross(img, c, 0.7 * r, DEAD_BGR, t + 1)
+            draw_cross(img, c, 0.7 * r, DEAD_BGR, t + 1)
         elif kind in ("gp", "gp_cov"):
             h = 0.6 * r
             fill = GP_COVERED_BGR if kind == "gp_cov" else (255, 255, 255)
-            cv2.rectangle(img, tuple(_fix(c - h)), tuple(_fix(c + h)), fill, -1, AA, SHIFT)
-            cv2.rectangle(img, tuple(_fix(c - h)), tuple(_fix(c + h)), GP_EDGE_BGR, 1, AA, SHIFT)
+            cv2.rectangle(img, tuple(fixed_point(c - h)), tuple(fixed_point(c + h)), fill, -1, AA, SHIFT)
+            cv2.rectangle(img, tuple(fixed_point(c - h)), tuple(fixed_point(c + h)), GP_EDGE_BGR, 1, AA, SHIFT)
         elif kind in ("ug", "uu"):
             segs = dash_segments(c - [1.2 * r, 0], c + [1.2 * r, 0], 0.6 * r, 0.4 * r)
-            cv2.polylines(img, list(_fix(segs)), False, LINK_UG_BGR if kind == "ug" else LINK_UU_BGR, t, AA, SHIFT)
+            cv2.polylines(img, list(fixed_point(segs)), False, LINK_UG_BGR if kind == "ug" else LINK_UU_BGR, t, AA, SHIFT)
         elif kind == "nfz":
             roi = img[int(c[1] - r) - 1:int(c[1] + r) + 2, int(c[0] - r) - 1:int(c[0] + r) + 2]
             mask = np.zeros(roi.shape[:2], np.uint8)
             local = c - [int(c[0] - r) - 1, int(c[1] - r) - 1]
-            cv2.circle(mask, tuple(_fix(local)), int(r * ONE), int(255 * NFZ_FILL_ALPHA), -1, AA, SHIFT)
-            _blend_mask(roi, mask, NFZ_BGR)
-            cv2.circle(roi, tuple(_fix(local)), int(r * ONE), NFZ_BGR, 1, AA, SHIFT)
+            cv2.circle(mask, tuple(fixed_point(local)), int(r * ONE), int(255 * NFZ_FILL_ALPHA), -1, AA, SHIFT)
+            blend_mask(roi, mask, NFZ_BGR)
+            cv2.circle(roi, tuple(fixed_point(local)), int(r * ONE), NFZ_BGR, 1, AA, SHIFT)
         elif kind == "bat":
             w, h = 1.6 * r, 0.45 * r
-            cv2.rectangle(img, tuple(_fix(c - [w / 2, h / 2])), tuple(_fix(c + [w / 2, h / 2])), (255, 255, 255), -1, AA, SHIFT)
-            cv2.rectangle(img, tuple(_fix(c - [w / 2, h / 2])), tuple(_fix(c + [w * 0.15, h / 2])), (60, 180, 60), -1, AA, SHIFT)
-            cv2.rectangle(img, tuple(_fix(c - [w / 2, h / 2])), tuple(_fix(c + [w / 2, h / 2])), GP_EDGE_BGR, 1, AA, SHIFT)
+            cv2.rectangle(img, tuple(fixed_point(c - [w / 2, h / 2])), tuple(fixed_point(c + [w / 2, h / 2])), (255, 255, 255), -1, AA, SHIFT)
+            cv2.rectangle(img, tuple(fixed_point(c - [w / 2, h / 2])), tuple(fixed_point(c + [w * 0.15, h / 2])), (60, 180, 60), -1, AA, SHIFT)
+            cv2.rectangle(img, tuple(fixed_point(c - [w / 2, h / 2])), tuple(fixed_point(c + [w / 2, h / 2])), GP_EDGE_BGR, 1, AA, SHIFT)
 
     def _background(self, k: int, v: int) -> np.ndarray:
         """Chrome + map for world v at frame k: rebuilt per episode, then only changed cells."""
@@ -437,7 +241,7 @@ class Renderer:
         rim = np.zeros((m, m), np.uint8)
         rim_t = max(1, round(0.003 * L.size))
         for cx, cy, r in zones:
-            c = _fix([cx * m - 0.5, (1 - cy) * m - 0.5])
+            c = fixed_point([cx * m - 0.5, (1 - cy) * m - 0.5])
             cv2.circle(fill, tuple(c), int(round(r * m * ONE)), 255, -1, AA, SHIFT)
             cv2.circle(rim, tuple(c), int(round(r * m * ONE)), 255, rim_t, AA, SHIFT)
         alpha = np.maximum(fill * (NFZ_FILL_ALPHA / 255), rim * (0.85 / 255)).astype(np.float32)
@@ -458,11 +262,11 @@ class Renderer:
         if self.trail_steps == 0 or k == self.d.start[k, v]:
             return
         t = max(1, round(0.0025 * self.L.size))
-        gps = [_fix(self._trail(self.gp_px, k, v, j)) for j in range(self.M)]
+        gps = [fixed_point(self._trail(self.gp_px, k, v, j)) for j in range(self.M)]
         cv2.polylines(img, gps, False, GP_TRAIL_BGR, 1, AA, SHIFT)
         for i in range(self.N):
             colour = tuple(int(0.6 * c + 0.4 * 255) for c in uav_colour(i))  # lighter, opaque
-            cv2.polylines(img, [_fix(self._trail(self.uav_px, k, v, i))], False, colour, t, AA, SHIFT)
+            cv2.polylines(img, [fixed_point(self._trail(self.uav_px, k, v, i))], False, colour, t, AA, SHIFT)
 
     def _draw_links(self, img, k: int, v: int) -> None:
         a, L = self.a, self.L
@@ -484,15 +288,15 @@ class Renderer:
                 segs = dash_segments(self.uav_px[k, v, i] - off, ends[k, v, j] - off, dash, gap)
                 level = int(round(255 * float(np.clip(probs[i, j], 0.0, 1.0))))
                 if len(segs) and level:
-                    cv2.polylines(mask, list(_fix(segs)), False, level, t, AA, SHIFT)
-            _blend_mask(roi, mask, colour)
+                    cv2.polylines(mask, list(fixed_point(segs)), False, level, t, AA, SHIFT)
+            blend_mask(roi, mask, colour)
 
     def _draw_gps(self, img, k: int, v: int) -> None:
         h = self.L.unit(0.011, 3)
         covered = self.a["covered"][k, v]
         for j in range(self.M):
             c = self.gp_px[k, v, j]
-            p0, p1 = tuple(_fix(c - h)), tuple(_fix(c + h))
+            p0, p1 = tuple(fixed_point(c - h)), tuple(fixed_point(c + h))
             cv2.rectangle(img, p0, p1, GP_COVERED_BGR if covered[j] else (255, 255, 255), -1, AA, SHIFT)
             cv2.rectangle(img, p0, p1, GP_EDGE_BGR, 1, AA, SHIFT)
 
@@ -504,25 +308,25 @@ class Renderer:
         for i in range(self.N):
             c = self.uav_px[k, v, i]
             if not a["alive"][k, v, i]:
-                _cross(img, c, 0.6 * r, DEAD_BGR, max(2, round(0.004 * L.size)))
+                draw_cross(img, c, 0.6 * r, DEAD_BGR, max(2, round(0.004 * L.size)))
                 continue
-            pts = _fix(_dart(c, self.d.heading[k, v, i], r))
+            pts = fixed_point(dart(c, self.d.heading[k, v, i], r))
             cv2.fillPoly(img, [pts], uav_colour(i), AA, SHIFT)
             cv2.polylines(img, [pts], True, GP_EDGE_BGR, 1, AA, SHIFT)
             frac = float(np.clip(a["battery_frac"][k, v, i], 0, 1))
             b0 = c + [-bw / 2, -r - 0.4 * r - bh]
             full = (60, 180, 60) if frac > 0.5 else (0, 170, 240) if frac > 0.2 else (40, 40, 220)
-            cv2.rectangle(img, tuple(_fix(b0)), tuple(_fix(b0 + [bw, bh])), (255, 255, 255), -1, AA, SHIFT)
+            cv2.rectangle(img, tuple(fixed_point(b0)), tuple(fixed_point(b0 + [bw, bh])), (255, 255, 255), -1, AA, SHIFT)
             if frac > 0:
-                cv2.rectangle(img, tuple(_fix(b0)), tuple(_fix(b0 + [bw * frac, bh])), full, -1, AA, SHIFT)
-            cv2.rectangle(img, tuple(_fix(b0)), tuple(_fix(b0 + [bw, bh])), GP_EDGE_BGR, 1, AA, SHIFT)
-            _text(img, f"{a['power_dbm'][k, v, i]:.0f}dBm", c + [1.1 * r, 1.0 * r], f)
+                cv2.rectangle(img, tuple(fixed_point(b0)), tuple(fixed_point(b0 + [bw * frac, bh])), full, -1, AA, SHIFT)
+            cv2.rectangle(img, tuple(fixed_point(b0)), tuple(fixed_point(b0 + [bw, bh])), GP_EDGE_BGR, 1, AA, SHIFT)
+            put_text(img, f"{a['power_dbm'][k, v, i]:.0f}dBm", c + [1.1 * r, 1.0 * r], f)
 
     def _draw_header(self, img, k: int, v: int) -> None:
         a, d, L = self.a, self.d, self.L
         title = f"world {self.world_ids[v]}  step {int(a['t'][k, v])}/{self.config.max_steps}  " \
                 f"episode {int(d.episode[k, v])}"
-        _text(img, title, (L.map_x0, L.baselines[0]), L.title_font)
+        put_text(img, title, (L.map_x0, L.baselines[0]), L.title_font)
         values = {"reward": f"reward {a['reward'][k, v]:+.2f} (return {d.ret[k, v]:+.1f})",
                   "coverage": f"coverage {100 * a['coverage'][k, v]:.0f}%   relay connectivity "
                               f"{100 * a['connectivity'][k, v]:.0f}%",
@@ -530,4 +334,4 @@ class Renderer:
         lines = ([f"{values['reward']}   {values['coverage']}   {values['energy']}"] if len(L.metrics_lines) == 1
                  else [f"{values['reward']}   {values['energy']}", values["coverage"]])
         for text, y in zip(lines, L.baselines[1:]):
-            _text(img, text, (L.map_x0, y), L.metrics_font)
+            put_text(img, text, (L.map_x0, y), L.metrics_font)

@@ -4,7 +4,10 @@ Each segment has a name, a size (a function of N UAVs, M GPs, K_max zones and th
 `obs_nfz` slots), a per-entity width where it is a list of entities, and a meaning. The
 reference's concatenation (`tirelay.reference_parts.observation`, `global_state`), the
 docs' layout tables and the learners' entity encoders (`tirelay.train.features`) all
-read the same order; `tests/test_spec.py` checks this file against the reference.
+read the same order; `tests/test_train_features.py` checks this file against the env.
+
+Also defined once here: the free-space path-loss constant and the per-world episode
+accumulators (their slots in the kernels' `acc` region and the reference's totals).
 """
 
 from __future__ import annotations
@@ -12,6 +15,21 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from tirelay.config import RelayConfig
+from tirelay.types import TERM_NAMES
+
+# Free-space path loss (MODEL §5): FSPL_dB = 20 log10(d_km) + 20 log10(f_GHz) + FSPL_KM_GHZ_DB.
+FSPL_KM_GHZ_DB = 92.45
+
+# Episode accumulators per world, in slot order: the return, the unweighted terms
+# (TERM_NAMES order), then coverage, connectivity, energy and zone violations.
+N_TERMS = len(TERM_NAMES)
+ACC_RETURN = 0
+ACC_TERMS = 1  # slots ACC_TERMS .. ACC_TERMS + N_TERMS - 1
+ACC_COVERAGE = ACC_TERMS + N_TERMS
+ACC_CONNECTIVITY = ACC_COVERAGE + 1
+ACC_ENERGY = ACC_CONNECTIVITY + 1
+ACC_NFZ = ACC_ENERGY + 1
+N_ACC = ACC_NFZ + 1
 
 
 @dataclass(frozen=True)

@@ -13,7 +13,7 @@ from tirelay.train.nets import copy_members
 
 
 def make_learner(env_config: RelayConfig, tc: TrainConfig):
-    """The learner of `tc.algo`: MAPPO's `Learner` (mixgreedy, mappo), `MADDPG` or `MASAC`."""
+    """The learner of `tc.algo`: `MAPPO` (mixgreedy, mappo), `MADDPG` or `MASAC`."""
     if tc.algo == "maddpg":
         from tirelay.train.maddpg import MADDPG
 
@@ -22,9 +22,9 @@ def make_learner(env_config: RelayConfig, tc: TrainConfig):
         from tirelay.train.masac import MASAC
 
         return MASAC(env_config, tc)
-    from tirelay.train.learner import Learner
+    from tirelay.train.learner import MAPPO
 
-    return Learner(env_config, tc)
+    return MAPPO(env_config, tc)
 
 
 def offpolicy_actor(seeds: int, env_config: RelayConfig, tc: TrainConfig):

@@ -23,6 +23,7 @@ import math
 import torch
 
 from tirelay.config import RelayConfig
+from tirelay.spec import FSPL_KM_GHZ_DB
 from tirelay.spec import obs_segments, state_segments
 
 from tirelay.train.config import FEATURES
@@ -36,7 +37,7 @@ class Geometry:
 
     def __init__(self, cfg: RelayConfig) -> None:
         self.area_m, self.alt_m = cfg.area_m, cfg.uav_altitude_m
-        self.fspl0 = 20 * math.log10(cfg.freq_ghz) + 92.45 - 60.0  # FSPL = 20 log10(d_m) + fspl0
+        self.fspl0 = 20 * math.log10(cfg.freq_ghz) + FSPL_KM_GHZ_DB - 60.0  # FSPL = 20 log10(d_m) + fspl0
         self.need0 = cfg.rssi_th_dbm + LINK_MARGIN_DB - cfg.g_ant_db
         self.p_lo, self.p_span = cfg.power_min_dbm, cfg.power_max_dbm - cfg.power_min_dbm
 

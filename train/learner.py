@@ -14,15 +14,14 @@ The env's world w = s * Wr + j is world j of replica s (`tirelay.rng.world_seeds
 
 from __future__ import annotations
 
-import math
 import time
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import torch
 
 from tirelay.config import RelayConfig
 from tirelay.env import RelayEnv
-from tirelay.types import TERM_NAMES
 from tirelay.train.config import TrainConfig
 from tirelay.train.explore import behaviour_log_prob, replace_actions
 from tirelay.train.features import distance_potential, nfz_potential
@@ -30,18 +29,12 @@ from tirelay.train.gae import gae, next_values_for
 from tirelay.train.shield import shield_moves
 from tirelay.train.models import make_actor, make_critic
 from tirelay.train.nets import clip_grad_norm_per_member, gaussian_log_prob, take
+from tirelay.train.population import PopulationLearner
 from tirelay.train.valuenorm import ValueNorm
 
-# per-replica metrics of one iteration (metrics.csv columns after the bookkeeping ones)
-EPISODE_COLUMNS = ("episodes", "return_mean", "return_std", *TERM_NAMES, "coverage", "connectivity",
-                   "energy_mah", "nfz_violations", "live_uavs")
+# MAPPO's learning metrics of one iteration (metrics.csv columns after the episode ones)
 LEARN_COLUMNS = ("eps", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "explained_var",
                  "actor_grad_norm", "critic_grad_norm")
-
-# episode records kept per step (name in Learner.ep, key of env.info)
-EPISODE_INFO = (("return", "episode_return"), ("length", "episode_length"), ("coverage", "episode_coverage"),
-                ("connectivity", "episode_connectivity"), ("energy_mah", "episode_energy_mah"),
-                ("nfz_violations", "episode_nfz_violations"), ("live_uavs", "live_uavs"))
 
 
 class Batch(NamedTuple):
@@ -58,8 +51,39 @@ class Batch(NamedTuple):
     v_old: torch.Tensor  # (S*C, B_c) normalised rollout-time values
     explained: torch.Tensor  # (S,) explained variance of the rollout-time values
 
+@dataclass
+class Rollout:
+    """One iteration's rollout, every tensor with the replica first (S replicas, N UAVs,
+    T steps, Wr worlds per replica); filled in place by `MAPPO.collect`."""
 
-class Learner:
+    obs: torch.Tensor  # (S, N, T, Wr, obs_dim) what each UAV saw
+    act: torch.Tensor  # (S, N, T, Wr, 3) normalised actions as taken (after ε replacement)
+    logp: torch.Tensor  # (S, N, T, Wr) log π_old(a)
+    logb: torch.Tensor  # (S, N, T, Wr) log of the behaviour density (eps_correction 'mixture')
+    alive: torch.Tensor  # (S, N, T, Wr) bool: the UAV acted in this step
+    replaced: torch.Tensor  # (S, N, T, Wr) bool: its action was a uniform box draw
+    noise: torch.Tensor  # (S, N, T, Wr, 3) the Gaussian draws of the step
+    coin: torch.Tensor  # (S, N, T, Wr) the ε coin draws
+    unif: torch.Tensor  # (S, N, T, Wr, 3) the uniform replacement draws
+    state: torch.Tensor  # (S, T + 1, Wr, state_dim) global state before each step, and after the last
+    final_state: torch.Tensor  # (S, T, Wr, state_dim) the finished episode's last state (where done)
+    reward: torch.Tensor  # (S, T, Wr) the team reward
+    truncated: torch.Tensor  # (S, T, Wr) bool: the episode hit max_steps in this step
+    eps_t: torch.Tensor  # (T,) ε of each step
+
+    @classmethod
+    def zeros(cls, S: int, N: int, T: int, Wr: int, D: int, Ds: int) -> "Rollout":
+        f32, b = dict(dtype=torch.float32), dict(dtype=torch.bool)
+        agent = (S, N, T, Wr)
+        return cls(obs=torch.zeros(*agent, D, **f32), act=torch.zeros(*agent, 3, **f32), logp=torch.zeros(agent, **f32),
+                   logb=torch.zeros(agent, **f32), alive=torch.zeros(agent, **b), replaced=torch.zeros(agent, **b),
+                   noise=torch.zeros(*agent, 3, **f32), coin=torch.zeros(agent, **f32),
+                   unif=torch.zeros(*agent, 3, **f32), state=torch.zeros(S, T + 1, Wr, Ds, **f32),
+                   final_state=torch.zeros(S, T, Wr, Ds, **f32), reward=torch.zeros(S, T, Wr, **f32),
+                   truncated=torch.zeros(S, T, Wr, **b), eps_t=torch.zeros(T, **f32))
+
+
+class MAPPO(PopulationLearner):
     """S replicas of (Mix-Greedy) MAPPO with their env (S x worlds worlds)."""
 
     def __init__(self, env_config: RelayConfig, tc: TrainConfig) -> None:
@@ -67,10 +91,10 @@ class Learner:
         self.S, self.Wr, self.N, self.T = S, Wr, N, T = tc.seeds, tc.worlds, env_config.n_uavs, tc.rollout_steps
         self.env = RelayEnv(env_config, S * Wr, seed=tc.seed_list)
         D, Ds = self.env.obs_dim, self.env.state_dim
-        self.C = N if tc.critic_per_agent else 1  # critics per replica
+        self.n_critics = N if tc.critic_per_agent else 1  # critics per replica
         self.gens = [torch.Generator().manual_seed(s) for s in tc.seed_list]
         self.actor = make_actor(S, env_config, tc)
-        self.critic = make_critic(S, self.C, env_config, tc)
+        self.critic = make_critic(S, self.n_critics, env_config, tc)
         for s, g in enumerate(self.gens):  # each replica's parameters come from its own stream
             self.actor.init_replica(s, g)
             self.critic.init_replica(s, g)
@@ -84,23 +108,9 @@ class Learner:
         self.span = torch.tensor(env_config.action_high) - self.low
         self.timings = {"env": 0.0, "policy": 0.0, "update": 0.0}
 
-        f32 = dict(dtype=torch.float32)
-        self.obs = torch.zeros(S, N, T, Wr, D, **f32)
-        self.act = torch.zeros(S, N, T, Wr, 3, **f32)
-        self.logp = torch.zeros(S, N, T, Wr, **f32)  # log π_old(a)
-        self.logb = torch.zeros(S, N, T, Wr, **f32)  # log of the behaviour density (mixture only)
-        self.alive = torch.zeros(S, N, T, Wr, dtype=torch.bool)  # the UAV acted in this step
-        self.replaced = torch.zeros(S, N, T, Wr, dtype=torch.bool)
-        self.noise = torch.zeros(S, N, T, Wr, 3, **f32)
-        self.coin = torch.zeros(S, N, T, Wr, **f32)
-        self.unif = torch.zeros(S, N, T, Wr, 3, **f32)
-        self.state = torch.zeros(S, T + 1, Wr, Ds, **f32)
-        self.final_state = torch.zeros(S, T, Wr, Ds, **f32)
-        self.reward = torch.zeros(S, T, Wr, **f32)
-        self.truncated = torch.zeros(S, T, Wr, dtype=torch.bool)
+        self.ro = Rollout.zeros(S, N, T, Wr, D, Ds)
         self._episode_buffers()
-        self.eps_t = torch.zeros(T, **f32)
-        self.env_act = torch.zeros(S * Wr, N, 3, **f32)
+        self.env_act = torch.zeros(S * Wr, N, 3, dtype=torch.float32)
 
     # ------------------------------------------------------------------ rollout
     def _std_view(self) -> torch.Tensor:
@@ -111,14 +121,15 @@ class Learner:
     def collect(self) -> None:
         """T steps of every world into the buffers (actions from π, a share ε replaced)."""
         tc, S, N, T, Wr = self.tc, self.S, self.N, self.T, self.Wr
+        ro = self.ro
         t0 = time.perf_counter()
         eps = [tc.epsilon(self.env_steps + t * Wr) for t in range(T)]
-        self.eps_t.copy_(torch.tensor(eps))
+        ro.eps_t.copy_(torch.tensor(eps))
         for s, g in enumerate(self.gens):  # every random draw of replica s from its own generator
-            torch.randn(self.noise.shape[1:], generator=g, out=self.noise[s])
+            torch.randn(ro.noise.shape[1:], generator=g, out=ro.noise[s])
             if max(eps) > 0:
-                torch.rand(self.coin.shape[1:], generator=g, out=self.coin[s])
-                torch.rand(self.unif.shape[1:], generator=g, out=self.unif[s])
+                torch.rand(ro.coin.shape[1:], generator=g, out=ro.coin[s])
+                torch.rand(ro.unif.shape[1:], generator=g, out=ro.unif[s])
         log_std = self._std_view()
         std = log_std.exp()
         env, info = self.env, self.env.info
@@ -127,22 +138,22 @@ class Learner:
         alive_now = env.alive.view(S, Wr, N).transpose(1, 2)
         t_env = 0.0
         for t in range(T):
-            obs = self.obs[:, :, t]
+            obs = ro.obs[:, :, t]
             obs.copy_(obs_now)
-            self.state[:, t].copy_(state_now)
-            self.alive[:, :, t].copy_(alive_now)
+            ro.state[:, t].copy_(state_now)
+            ro.alive[:, :, t].copy_(alive_now)
             mean = self.actor.mean(obs.reshape(self.actor.pop, -1, obs.shape[-1])).view(S, N, Wr, 3)
-            a = mean + std * self.noise[:, :, t]
+            a = mean + std * ro.noise[:, :, t]
             if eps[t] > 0:
-                a, rep = replace_actions(a, self.coin[:, :, t], self.unif[:, :, t], eps[t])
-                self.replaced[:, :, t] = rep
+                a, rep = replace_actions(a, ro.coin[:, :, t], ro.unif[:, :, t], eps[t])
+                ro.replaced[:, :, t] = rep
             else:
-                self.replaced[:, :, t] = False
-            self.act[:, :, t] = a
+                ro.replaced[:, :, t] = False
+            ro.act[:, :, t] = a
             logp = gaussian_log_prob(a, mean, log_std)
-            self.logp[:, :, t] = logp
+            ro.logp[:, :, t] = logp
             if tc.eps_correction == "mixture":
-                self.logb[:, :, t] = behaviour_log_prob(logp, a, eps[t])
+                ro.logb[:, :, t] = behaviour_log_prob(logp, a, eps[t])
             scaled = self.low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * self.span
             if tc.shield:
                 scaled = shield_moves(obs, scaled, self.env_config)
@@ -150,34 +161,19 @@ class Learner:
             t1 = time.perf_counter()
             res = env.step(self.env_act)
             t_env += time.perf_counter() - t1
-            self.reward[:, t] = res.reward.view(S, Wr)
-            self.truncated[:, t] = res.truncated.view(S, Wr)
-            self.final_state[:, t] = info["final_state"].view(S, Wr, -1)
+            ro.reward[:, t] = res.reward.view(S, Wr)
+            ro.truncated[:, t] = res.truncated.view(S, Wr)
+            ro.final_state[:, t] = info["final_state"].view(S, Wr, -1)
             self._record_episodes(t)
-        self.state[:, T].copy_(state_now)
+        ro.state[:, T].copy_(state_now)
         self.env_steps += T * Wr
         self.timings["env"] += t_env
         self.timings["policy"] += time.perf_counter() - t0 - t_env
 
-    def _episode_buffers(self) -> None:
-        """(S, T, Wr) records of the episodes that finish at each step of an iteration."""
-        S, T, Wr = self.S, self.T, self.Wr
-        self.done = torch.zeros(S, T, Wr, dtype=torch.bool)
-        self.ep = {k: torch.zeros(S, T, Wr, dtype=torch.float32) for k, _ in EPISODE_INFO}
-        self.ep_terms = torch.zeros(S, T, Wr, len(TERM_NAMES), dtype=torch.float32)
-
-    def _record_episodes(self, t: int) -> None:
-        """Step t's finished episodes (env.info after the step) into the episode buffers."""
-        info, S, Wr = self.env.info, self.S, self.Wr
-        self.done[:, t] = info["done"].view(S, Wr)
-        for key, name in EPISODE_INFO:
-            self.ep[key][:, t] = info[name].view(S, Wr)
-        self.ep_terms[:, t] = info["episode_terms"].view(S, Wr, -1)
-
     # ------------------------------------------------------------------- update
     def _values(self, state: torch.Tensor) -> torch.Tensor:
         """state (S, ..., Ds) -> denormalised values (S, C, ...)."""
-        S, C = self.S, self.C
+        S, C = self.S, self.n_critics  # C: critics per replica in this method
         lead = state.shape[1:-1]
         x = state.reshape(S, -1, state.shape[-1])
         if C > 1:
@@ -185,16 +181,14 @@ class Learner:
         v = self.value_norm.denormalize(self.critic(x))
         return v.view(S, C, *lead)
 
-    def _lr_frac(self) -> float:
-        return max(0.0, 1.0 - self.iteration / self.tc.iterations) if self.tc.anneal_lr else 1.0
-
     def _shaped_reward(self) -> torch.Tensor:
         """(S, T, Wr) rewards the critic and the advantages see: the env's, plus the potential-based
         term γ Φ(s') - Φ(s) with Φ = shaping x `distance_potential` + shaping_nfz x `nfz_potential`
-        (Ng et al. 1999: it leaves the optimal policy unchanged). s' is the final state where an episode ended, Φ = 0 after termination."""
-        tc, cfg = self.tc, self.env_config
+        (Ng et al. 1999: it leaves the optimal policy unchanged). s' is the final state where an
+        episode ended, Φ = 0 after termination."""
+        tc, cfg, ro = self.tc, self.env_config, self.ro
         if tc.shaping == 0.0 and tc.shaping_nfz == 0.0:
-            return self.reward
+            return ro.reward
 
         def potential(state: torch.Tensor) -> torch.Tensor:
             phi = torch.zeros(state.shape[:-1])
@@ -205,20 +199,21 @@ class Learner:
             return phi
 
         T = self.T
-        phi = potential(self.state)  # (S, T+1, Wr)
-        ended = self.done & ~self.truncated
-        nxt = next_values_for(phi[:, :T], phi[:, T], potential(self.final_state), self.truncated, ended)
-        return self.reward + tc.gamma * nxt - phi[:, :T]
+        phi = potential(ro.state)  # (S, T+1, Wr)
+        ended = self.done & ~ro.truncated
+        nxt = next_values_for(phi[:, :T], phi[:, T], potential(ro.final_state), ro.truncated, ended)
+        return ro.reward + tc.gamma * nxt - phi[:, :T]
 
     def _training_batch(self) -> "Batch":
         """Values, GAE, ValueNorm and advantage normalisation: the data the PPO epochs read."""
-        tc, S, N, T, Wr, C = self.tc, self.S, self.N, self.T, self.Wr, self.C
-        values = self._values(self.state)  # (S, C, T+1, Wr)
+        tc, S, N, T, Wr, C = self.tc, self.S, self.N, self.T, self.Wr, self.n_critics
+        ro = self.ro
+        values = self._values(ro.state)  # (S, C, T+1, Wr)
         final_values = torch.zeros(S, C, T, Wr)
-        ts = self.truncated.any(2).any(0).nonzero()[:, 0]  # steps where some world was truncated
+        ts = ro.truncated.any(2).any(0).nonzero()[:, 0]  # steps where some world was truncated
         if len(ts):
-            final_values[:, :, ts] = self._values(self.final_state[:, ts])
-        trunc, done = self.truncated[:, None], self.done[:, None]
+            final_values[:, :, ts] = self._values(ro.final_state[:, ts])
+        trunc, done = ro.truncated[:, None], self.done[:, None]
         nxt = next_values_for(values[:, :, :T], values[:, :, T], final_values, trunc, done & ~trunc)
         adv, ret = gae(self._shaped_reward()[:, None], values[:, :, :T], nxt, done, tc.gamma, tc.gae_lambda)
         v_old = values[:, :, :T]
@@ -228,17 +223,17 @@ class Learner:
         # actor samples per member p: independent (S*N, T*Wr), shared (S, N*T*Wr), agent-major
         Pa = self.actor.pop
         adv_a = adv.expand(S, N, T, Wr).reshape(Pa, -1)
-        mask = self.alive & ~self.replaced if tc.eps_correction == "drop" else self.alive
+        mask = ro.alive & ~ro.replaced if tc.eps_correction == "drop" else ro.alive
         mask = mask.reshape(Pa, -1).float()
         if tc.norm_adv:
             cnt = mask.sum(1, keepdim=True).clamp_min(1.0)
             mu = (adv_a * mask).sum(1, keepdim=True) / cnt
             var = (((adv_a - mu) ** 2) * mask).sum(1, keepdim=True) / cnt
             adv_a = (adv_a - mu) / (var.sqrt() + 1e-8)
-        weight = (self.logp - self.logb).exp().reshape(Pa, -1) if tc.eps_correction == "mixture" else None
-        return Batch(obs=self.obs.view(Pa, -1, self.obs.shape[-1]), act=self.act.view(Pa, -1, 3),
-                     logp=self.logp.view(Pa, -1), adv=adv_a, mask=mask, weight=weight,
-                     state=self.state[:, :T].reshape(S, T * Wr, -1).contiguous(),  # one copy, not one per minibatch
+        weight = (ro.logp - ro.logb).exp().reshape(Pa, -1) if tc.eps_correction == "mixture" else None
+        return Batch(obs=ro.obs.view(Pa, -1, ro.obs.shape[-1]), act=ro.act.view(Pa, -1, 3),
+                     logp=ro.logp.view(Pa, -1), adv=adv_a, mask=mask, weight=weight,
+                     state=ro.state[:, :T].reshape(S, T * Wr, -1).contiguous(),  # one copy, not one per minibatch
                      ret=self.value_norm.normalize(ret.reshape(S * C, -1)),
                      v_old=self.value_norm.normalize(v_old.reshape(S * C, -1)), explained=explained)
 
@@ -261,7 +256,7 @@ class Learner:
         policy_loss = (surr * m).sum(1) / cnt  # death masking: only UAVs alive at the step
         loss = (policy_loss - tc.ent_coef * self.actor.entropy()).sum()
 
-        C = self.C
+        C = self.n_critics
         x = take(b.state, mb_c)
         mb_v = mb_c.repeat_interleave(C, 0)  # the C critics of a replica see the same rows
         if C > 1:
@@ -307,7 +302,7 @@ class Learner:
         out = {k: self._per_replica(v / n_mb) for k, v in sums.items()}
         out["entropy"] = self._per_replica(self.actor.entropy().detach())
         out["explained_var"] = b.explained
-        out["eps"] = self.eps_t[-1].expand(self.S).clone()
+        out["eps"] = self.ro.eps_t[-1].expand(self.S).clone()
         self.timings["update"] += time.perf_counter() - t0
         return out
 
@@ -323,33 +318,7 @@ class Learner:
             perm_a = perm_a.repeat_interleave(self.N, 0)
         return perm_c, perm_a
 
-    def _per_replica(self, x: torch.Tensor) -> torch.Tensor:
-        """(S x k,) member values -> (S,) means."""
-        return x.view(self.S, -1).mean(1)
-
     # ---------------------------------------------------------------- metrics
-    def episode_metrics(self) -> dict[str, torch.Tensor]:
-        """(S,) metrics of the episodes that finished in the last rollout (NaN where none)."""
-        done = self.done.float().flatten(1)
-        n = done.sum(1)
-        cnt = n.clamp_min(1.0)
-        nan = torch.full_like(n, math.nan)
-
-        def mean(x: torch.Tensor) -> torch.Tensor:
-            return torch.where(n > 0, (x.flatten(1) * done).sum(1) / cnt, nan)
-
-        out = {"episodes": n}
-        r = mean(self.ep["return"])
-        out["return_mean"] = r
-        var = ((self.ep["return"].flatten(1) - r[:, None]) ** 2 * done).sum(1) / (cnt - 1).clamp_min(1.0)
-        out["return_std"] = torch.where(n > 1, var.sqrt(), nan)
-        per_step = self.ep_terms / self.ep["length"].clamp_min(1.0)[..., None]
-        for k, name in enumerate(TERM_NAMES):
-            out[name] = mean(per_step[..., k])
-        for name in ("coverage", "connectivity", "energy_mah", "nfz_violations", "live_uavs"):
-            out[name] = mean(self.ep[name])  # episode means (coverage, connectivity), totals, final count
-        return out
-
     def iterate(self) -> dict[str, torch.Tensor]:
         """One collect + update; (S,) per-replica metrics (episode ones and learning ones)."""
         self.collect()

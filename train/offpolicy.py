@@ -25,7 +25,7 @@ import torch
 from tirelay.config import RelayConfig
 from tirelay.env import RelayEnv
 from tirelay.train.config import TrainConfig
-from tirelay.train.learner import Learner
+from tirelay.train.population import PopulationLearner
 from tirelay.train.replay import ReplayBuffer
 
 # off-policy diagnostics, NaN for MAPPO (metrics.csv columns after the LEARN ones)
@@ -57,7 +57,7 @@ def explained_variance(target: torch.Tensor, pred: torch.Tensor) -> torch.Tensor
     return 1 - (target - pred).var(1) / target.var(1).clamp_min(1e-8)
 
 
-class OffPolicyLearner:
+class OffPolicyLearner(PopulationLearner):
     """S replicas of an off-policy actor-critic with their env (S x worlds worlds).
 
     Subclasses build `self.actor` (P = S x N members with `mean`/`sample`), their critics
@@ -162,15 +162,7 @@ class OffPolicyLearner:
         self.learn_steps += 1
         return math.floor(self.learn_steps * self.tc.updates_per_step) - before
 
-    # MAPPO's episode bookkeeping, metrics and schedule, on the same (S, T, Wr) layout
-    _episode_buffers = Learner._episode_buffers
-    _record_episodes = Learner._record_episodes
-    episode_metrics = Learner.episode_metrics
-    _lr_frac = Learner._lr_frac
-    _per_replica = Learner._per_replica
-
     # --------------------------------------------------------------- iterate
-
     def iterate(self) -> dict[str, torch.Tensor]:
         """T env steps of every world, each followed by its due gradient updates; (S,) metrics."""
         S = self.S

@@ -89,7 +89,7 @@ def pretrain_from_heuristic(learner) -> dict[str, float]:
 
 def _fit(learner, opt, agg: dict[str, torch.Tensor], last: dict[str, torch.Tensor]) -> dict[str, float]:
     """pretrain_epochs passes: actors on every labelled state so far, critics on the last round's returns."""
-    tc, S, C = learner.tc, learner.S, learner.C
+    tc, S, C = learner.tc, learner.S, learner.n_critics
     T, W = last["reward"].shape[1:]
     zeros = torch.zeros_like(last["reward"])
     _, ret = gae(last["reward"], zeros, zeros, last["done"], tc.gamma, 1.0)  # Monte-Carlo returns (S, T, W)

@@ -6,17 +6,17 @@ same number of worlds). Sampling draws uniform indices among the written slots w
 replica's own generator and gathers them in one `index_select` per field, so replica s
 of a population samples exactly what a solo run with its seed would.
 
-A transition of world w at step t (S replicas, N UAVs, C slots per replica):
-    obs         (S, C, N, D)   observations the actors saw
-    state       (S, C, Ds)     global state the critics see
-    action      (S, C, N, 3)   joint action in the normalised box [-1, 1]^3
-    reward      (S, C)         team reward
-    next_obs    (S, C, N, D)   observation after the step; for a world that finished, the
-    next_state  (S, C, Ds)     finished episode's last ones (final_obs / final_state), not
+A transition of world w at step t (S replicas, N UAVs, R ring slots per replica):
+    obs         (S, R, N, D)   observations the actors saw
+    state       (S, R, Ds)     global state the critics see
+    action      (S, R, N, 3)   joint action in the normalised box [-1, 1]^3
+    reward      (S, R)         team reward
+    next_obs    (S, R, N, D)   observation after the step; for a world that finished, the
+    next_state  (S, R, Ds)     finished episode's last ones (final_obs / final_state), not
                                the autoreset episode's first
-    terminated  (S, C, N)      UAV dead after the step (the env's per-UAV `terminated`)
-    alive       (S, C, N)      UAV alive when the step began (it acted)
-    truncated   (S, C)         the world hit max_steps; not a termination (bootstrap through it)
+    terminated  (S, R, N)      UAV dead after the step (the env's per-UAV `terminated`)
+    alive       (S, R, N)      UAV alive when the step began (it acted)
+    truncated   (S, R)         the world hit max_steps; not a termination (bootstrap through it)
 """
 
 from __future__ import annotations
@@ -36,21 +36,21 @@ class ReplayBuffer:
         if capacity < worlds:
             raise ValueError(f"buffer_size={capacity} is smaller than one env step of a replica's {worlds} "
                              "worlds; use buffer_size >= worlds")
-        self.S, self.C, self.Wr, self.N = S, C, _, N = seeds, capacity, worlds, n_agents
+        self.S, self.R, self.Wr, self.N = S, R, _, N = seeds, capacity, worlds, n_agents
         f32 = dict(dtype=torch.float32)
         self.data = {
-            "obs": torch.zeros(S, C, N, obs_dim, **f32),
-            "state": torch.zeros(S, C, state_dim, **f32),
-            "action": torch.zeros(S, C, N, act_dim, **f32),
-            "reward": torch.zeros(S, C, **f32),
-            "next_obs": torch.zeros(S, C, N, obs_dim, **f32),
-            "next_state": torch.zeros(S, C, state_dim, **f32),
-            "terminated": torch.zeros(S, C, N, dtype=torch.bool),
-            "alive": torch.zeros(S, C, N, dtype=torch.bool),
-            "truncated": torch.zeros(S, C, dtype=torch.bool),
+            "obs": torch.zeros(S, R, N, obs_dim, **f32),
+            "state": torch.zeros(S, R, state_dim, **f32),
+            "action": torch.zeros(S, R, N, act_dim, **f32),
+            "reward": torch.zeros(S, R, **f32),
+            "next_obs": torch.zeros(S, R, N, obs_dim, **f32),
+            "next_state": torch.zeros(S, R, state_dim, **f32),
+            "terminated": torch.zeros(S, R, N, dtype=torch.bool),
+            "alive": torch.zeros(S, R, N, dtype=torch.bool),
+            "truncated": torch.zeros(S, R, dtype=torch.bool),
         }
         self.pos = 0  # next slot to write (the same in every ring)
-        self.size = 0  # written slots per ring, at most C
+        self.size = 0  # written slots per ring, at most R
 
     def add(self, **batch: torch.Tensor) -> None:
         """Write one env step: each field shaped (S, Wr, ...) as in the class docstring (copied)."""
@@ -58,16 +58,16 @@ class ReplayBuffer:
         unknown = sorted(set(batch) - set(FIELDS))
         if missing or unknown:
             raise ValueError(f"ReplayBuffer.add needs exactly {FIELDS}; missing {missing}, unknown {unknown}")
-        pos, Wr, C = self.pos, self.Wr, self.C
-        head = min(Wr, C - pos)  # slots before the ring wraps
+        pos, Wr, R = self.pos, self.Wr, self.R
+        head = min(Wr, R - pos)  # slots before the ring wraps
         for k, v in batch.items():
             dst = self.data[k]
             v = v.reshape(dst.shape[0], Wr, *dst.shape[2:])
             dst[:, pos:pos + head].copy_(v[:, :head])
             if head < Wr:
                 dst[:, :Wr - head].copy_(v[:, head:])
-        self.pos = (self.pos + self.Wr) % self.C
-        self.size = min(self.size + self.Wr, self.C)
+        self.pos = (self.pos + self.Wr) % self.R
+        self.size = min(self.size + self.Wr, self.R)
 
     def sample_indices(self, batch_size: int, gens: list[torch.Generator]) -> torch.Tensor:
         """(S, B) slot indices, uniform over the written slots, replica s drawn from gens[s]."""
@@ -92,7 +92,7 @@ class ReplayBuffer:
         size = int(d["size"])
         for k, v in d["data"].items():
             if k not in self.data or tuple(v.shape[2:]) != tuple(self.data[k].shape[2:]) or v.shape[0] != self.S \
-                    or size > self.C:
+                    or size > self.R:
                 raise ValueError(f"checkpoint replay field {k!r} has shape {tuple(v.shape)}, this run's buffer "
                                  f"holds {tuple(self.data[k].shape) if k in self.data else 'no such field'}")
             self.data[k][:, :size].copy_(v)

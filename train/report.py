@@ -15,7 +15,7 @@ from tirelay.io import atomic_write_text
 from tirelay.train import report_plots as plots
 from tirelay.train.report_data import LAST_FRACTION, SweepData, baseline_of, load_sweep, term_values
 from tirelay.train.stats import ONSET_BASE, ONSET_DROP, compare, decay_onset, fmt_p, mean_ci
-from tirelay.train.sweep import pretty
+from tirelay.train.naming import pretty
 from tirelay.types import TERM_NAMES
 
 AVERAGE_COLUMNS = ("setting", "method", "run", "seeds", "average reward (eval) ± 95% CI", "95% CI",

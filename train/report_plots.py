@@ -11,7 +11,7 @@ import numpy as np
 from tirelay.io import atomic_save_png
 from tirelay.train.report_data import SweepData, aligned
 from tirelay.train.stats import decay_onset, mean_ci, t_quantile
-from tirelay.train.sweep import format_value, pretty
+from tirelay.train.naming import format_value, pretty
 from tirelay.types import TERM_NAMES
 
 

@@ -25,7 +25,7 @@ from tirelay.train.algos import make_learner
 from tirelay.train.checkpoint import CHECKPOINT_NAME, configs_of, load_checkpoint, save_checkpoint
 from tirelay.train.config import TrainConfig, read_run_config, run_config_toml
 from tirelay.train.eval_curve import EvalCurve
-from tirelay.train.learner import Learner
+from tirelay.train.population import PopulationLearner
 from tirelay.train.logger import MetricsLog, plot_learning_curve
 
 # TrainConfig fields that a resumed run may change (the rest define the run).
@@ -69,7 +69,7 @@ def prepare_resume(run_dir: Path, changes: dict, env_changes: bool) -> tuple[Rel
 
 def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConfig | None = None,
           resume: bool = False, resume_changes: dict | None = None, env_changes: bool = False,
-          progress: bool = True, stop_after: int | None = None) -> Learner:
+          progress: bool = True, stop_after: int | None = None) -> PopulationLearner:
     """Train in `run_dir`. `stop_after` (tests): return after that many iterations of this call,
     as if the process had been killed there (no final checkpoint or plot). Raises
     `tirelay.interrupts.Interrupted` on Ctrl-C / SIGTERM, after keeping what can be kept."""
@@ -86,7 +86,7 @@ def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConf
             raise
 
 
-def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, progress, stop_after) -> Learner:
+def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, progress, stop_after) -> PopulationLearner:
     payload = None
     if resume:
         env_cfg, tc, payload = prepare_resume(run_dir, resume_changes or {}, env_changes)
@@ -103,7 +103,7 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
     interrupts.raise_if_requested()
 
     set_threads(tc.threads)
-    learner = make_learner(env_cfg, tc)  # MAPPO's Learner, MADDPG or MASAC
+    learner = make_learner(env_cfg, tc)  # MAPPO (mappo, mixgreedy), MADDPG or MASAC
     interrupts.raise_if_requested()
     wall = 0.0
     if payload is not None:

@@ -29,6 +29,7 @@ from typing import Any
 from tirelay.config import RelayConfig, did_you_mean
 from tirelay.train.config import FIELD_KINDS, TrainConfig
 from tirelay.train.evaluate import EVAL_SEED
+from tirelay.train.naming import format_value, pretty
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -246,31 +247,6 @@ def choose_budget(path: Path, data: dict, budget: str | None) -> str | None:
     if budget not in names:
         raise SweepError(f"{path} has no budget {budget!r}; its budgets: {names or 'none'}")
     return budget
-
-
-# ------------------------------------------------------------------ naming
-def format_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        return repr(v).rstrip("0").rstrip(".") if "e" not in repr(v) else repr(v)
-    if isinstance(v, (list, tuple)):
-        return "-".join(format_value(x) for x in v)
-    return str(v)
-
-
-_PRETTY_ALGO = {"mixgreedy": "Mix-Greedy MAPPO", "mappo": "MAPPO", "masac": "MASAC", "maddpg": "MADDPG"}
-_PRETTY_KEY = {"eps": "ε", "eps_decay": "ε_decay", "eps_min": "ε_min", "n_nfz": "NFZs", "n_uavs": "UAVs",
-               "n_ground": "GPs"}
-
-
-def pretty(params: dict[str, Any]) -> str:
-    """A human label: {'algo': 'mixgreedy', 'eps': 0.9} -> 'Mix-Greedy MAPPO (ε=0.9)'."""
-    head = _PRETTY_ALGO.get(params.get("algo"), params.get("algo", ""))
-    rest = ", ".join(f"{_PRETTY_KEY.get(k, k)}={format_value(v)}" for k, v in params.items() if k != "algo")
-    if head and rest:
-        return f"{head} ({rest})"
-    return head or rest or "base"
 
 
 # ------------------------------------------------------------------ planning

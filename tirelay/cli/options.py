@@ -33,8 +33,9 @@ def positive_count(text: str) -> int:
 def add_config_args(p: argparse.ArgumentParser, what: str = "RelayConfig fields, at top level or under [env]") -> None:
     p.add_argument("--config", metavar="FILE.toml", help=f"start from this TOML file ({what})")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override one RelayConfig field (repeatable; TOML values), e.g. --set n_uavs=5 "
-                        "--set n_nfz=[1,5]; `tirelay config fields` lists the fields")
+                   help="override one config field (repeatable; TOML values), e.g. --set n_uavs=5 "
+                        "--set n_nfz=[1,5]; `tirelay train` also takes TrainConfig fields (--set lr=1e-3); "
+                        "`tirelay config fields` lists them")
 
 
 def add_json_arg(p: argparse.ArgumentParser) -> None:
@@ -46,16 +47,42 @@ def add_seed_arg(p: argparse.ArgumentParser, what: str, default: int | None = 0)
     p.add_argument("--seed", type=count, default=default, help=f"{what}{shown}")
 
 
+def split_overrides(assignments: list[str], train_ok: bool = False) -> tuple[list[str], dict]:
+    """--set KEY=VALUE strings -> (RelayConfig assignments, {TrainConfig field: value}). One
+    flag for both configs: `tirelay train --set lr=1e-3` is `--lr 1e-3`; elsewhere a
+    TrainConfig field is refused with the reason."""
+    from dataclasses import fields
+
+    from tirelay.config import RelayConfig, parse_value
+    from tirelay.train.config import TrainConfig
+
+    env_names = {f.name for f in fields(RelayConfig)}
+    train_names = {f.name for f in fields(TrainConfig)}
+    env, train = [], {}
+    for a in assignments:
+        key, sep, raw = a.partition("=")
+        key = key.strip()
+        if sep and key in train_names and key not in env_names:
+            if not train_ok:
+                raise ValueError(f"{key} is a TrainConfig field: it sets how `tirelay train` learns, not the world "
+                                 "this command runs")
+            train[key] = parse_value(raw.strip())
+        else:
+            env.append(a)
+    return env, train
+
+
 def load_config(args: argparse.Namespace):
     """The RelayConfig of --config and --set."""
     from tirelay.config import RelayConfig
 
     cfg = RelayConfig.from_toml(args.config) if args.config else RelayConfig()
-    return cfg.with_overrides(args.overrides)
+    return cfg.with_overrides(split_overrides(args.overrides)[0])
 
 
-def load_run_config(args: argparse.Namespace, base=None):
-    """(RelayConfig, [train] table) of --config (which may hold both) and --set, over `base`."""
+def load_run_config(args: argparse.Namespace, base=None, train_ok: bool = False):
+    """(RelayConfig, train fields) of --config (which may hold both: [env], [train]) and --set
+    (RelayConfig fields, and TrainConfig ones where `train_ok`), over `base`."""
     from tirelay.config import RelayConfig
     from tirelay.train.config import read_run_config
 
@@ -63,7 +90,8 @@ def load_run_config(args: argparse.Namespace, base=None):
     table: dict = {}
     if args.config:
         cfg, table = read_run_config(args.config)
-    return cfg.with_overrides(args.overrides), table
+    env, train = split_overrides(args.overrides, train_ok)
+    return cfg.with_overrides(env), {**table, **train}
 
 
 def write_json(path: str | None, payload: dict) -> None:

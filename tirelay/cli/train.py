@@ -19,9 +19,10 @@ examples:
   tirelay train --out runs/mg --resume            # continue a stopped run from its last checkpoint
   tirelay eval --checkpoint runs/mg --replica all --episodes 1000 --set n_nfz=13
 
-Every flag sets the TrainConfig field of the same name (underscores for dashes); a
---config TOML file may hold env fields (top level or [env]) and a [train] table, and
-flags override it. The run folder's config.toml is the resolved config of both.
+Every flag sets the TrainConfig field of the same name (underscores for dashes), and
+--set KEY=VALUE sets any field of either config (--set lr=1e-3 is --lr 1e-3); a --config
+TOML file may hold env fields (top level or [env]) and a [train] table, and flags
+override it. The run folder's config.toml is the resolved config of both.
 
 Ctrl-C (or SIGTERM) finishes the current iteration, writes checkpoint.pt, metrics.csv and
 learning_curve.png and says how to continue (exit 130 / 143); a second Ctrl-C exits at
@@ -114,12 +115,15 @@ def register(sub, bench_sub) -> None:
 def _cmd_train(args, names: set[str]) -> int:
     from tirelay.train.runner import train
 
+    from tirelay.cli.options import split_overrides
+
     explicit = {k: v for k, v in vars(args).items() if k in names}
     if args.resume:
-        learner = train(args.out, resume=True, resume_changes=explicit,
-                        env_changes=bool(args.config or args.overrides), progress=args.progress)
+        env_sets, train_sets = split_overrides(args.overrides, train_ok=True)
+        learner = train(args.out, resume=True, resume_changes={**train_sets, **explicit},
+                        env_changes=bool(args.config or env_sets), progress=args.progress)
     else:
-        env_cfg, table = load_run_config(args)
+        env_cfg, table = load_run_config(args, train_ok=True)  # [train] of --config, then --set train fields
         tc = TrainConfig.from_dict({**PRESETS[args.preset], **table, **explicit})
         learner = train(args.out, env_cfg, tc, progress=args.progress)
     print(f"trained {learner.tc.seeds} replica(s) for {learner.env_steps:,} world-steps each "
