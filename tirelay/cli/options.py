@@ -72,6 +72,18 @@ def split_overrides(assignments: list[str], train_ok: bool = False) -> tuple[lis
     return env, train
 
 
+def finish_command(p: argparse.ArgumentParser, func, seed: str | None = None, json: bool = True,
+                   config_what: str = "RelayConfig fields, at top level or under [env]") -> None:
+    """The options a command that runs worlds ends with: --seed (`seed` says what it seeds),
+    --config/--set, --json; then its function (it loads torch and Taichi)."""
+    if seed:
+        add_seed_arg(p, seed)
+    add_config_args(p, config_what)
+    if json:
+        add_json_arg(p)
+    p.set_defaults(func=func, heavy=True)
+
+
 def load_config(args: argparse.Namespace):
     """The RelayConfig of --config and --set."""
     from tirelay.config import RelayConfig

@@ -8,7 +8,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from tirelay.cli.options import add_config_args, add_json_arg, add_seed_arg, count, load_config, write_json
+from tirelay.cli.options import count, finish_command, load_config, write_json
 from tirelay.types import POLICIES
 
 DEFAULT_OUT = "media/rollout.mp4"
@@ -51,7 +51,6 @@ def register(sub, bench_sub) -> None:
     p.add_argument("--size", type=count, default=720,
                    help="side of ONE world's square tile in pixels, even (default 720); the frame is "
                         "rows*size x cols*size")
-    add_seed_arg(p, "seed of the worlds and of the policy")
     p.add_argument("--snapshot", metavar="FILE.png", help="also write a PNG of one frame, or of a strip of frames")
     p.add_argument("--snapshot-steps", metavar="K,K,...",
                    help="frames of the snapshot, side by side, e.g. 0,50,199 (negative: from the end; "
@@ -59,8 +58,7 @@ def register(sub, bench_sub) -> None:
     p.add_argument("--trail", type=count, default=40, help="steps of motion the trails show (default 40; 0: none)")
     p.add_argument("--codec", choices=CODECS, default="auto",
                    help="auto: H.264 if PyAV is installed, else mp4v; h264: fail without PyAV; mp4v: OpenCV")
-    add_config_args(p)
-    p.set_defaults(func=cmd_render, heavy=True)
+    finish_command(p, cmd_render, seed="seed of the worlds and of the policy", json=False)
 
     b = bench_sub.add_parser("render", help="frames/s of the renderer, drawing only and drawing + encoding",
                              description="Records one heuristic rollout, then measures frames per second "
@@ -69,9 +67,7 @@ def register(sub, bench_sub) -> None:
     b.add_argument("--frames", type=count, default=400, help="frames measured per stage (default 400 = 2 episodes)")
     b.add_argument("--size", type=count, default=720, help="tile side in pixels (default 720)")
     b.add_argument("--worlds", type=count, default=1, help="worlds per frame (default 1)")
-    add_config_args(b)
-    add_json_arg(b)
-    b.set_defaults(func=cmd_bench_render, heavy=True)
+    finish_command(b, cmd_bench_render)
 
 
 # ------------------------------------------------------------------ helpers

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import fields
 
-from tirelay.cli.options import add_config_args, add_json_arg, count, load_run_config, positive_count, write_json
+from tirelay.cli.options import add_config_args, count, finish_command, load_run_config, positive_count, write_json
 from tirelay.config import field_docs
 from tirelay.train.config import (ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, PRESETS, PRETRAINS,
                                   TrainConfig)
@@ -89,9 +89,7 @@ def register(sub, bench_sub) -> None:
     p.add_argument("--replica", default="0", help="which replica of the checkpoint: an index or 'all' (default 0)")
     p.add_argument("--deterministic", action="store_true", help="act with the Gaussian means instead of sampling")
     p.add_argument("--seed", type=count, default=None, help="eval worlds' seed (default 1000003)")
-    add_json_arg(p)
-    add_config_args(p, "RelayConfig; default: the checkpoint's env, or RelayConfig()")
-    p.set_defaults(func=_cmd_eval, heavy=True)
+    finish_command(p, _cmd_eval, config_what="RelayConfig; default: the checkpoint's env, or RelayConfig()")
 
     b = bench_sub.add_parser("train", help="end-to-end training throughput (simulator vs learner)",
                              description="World-steps/s of full training iterations (rollout + update), with "
@@ -107,9 +105,7 @@ def register(sub, bench_sub) -> None:
     b.add_argument("--worlds", type=positive_count, default=None,
                    help="worlds per replica (default: the preset's)")
     b.add_argument("--threads", type=count, default=1, help="torch intra-op threads (default 1; 0 = torch's default)")
-    add_json_arg(b)
-    add_config_args(b)
-    b.set_defaults(func=_cmd_bench_train, heavy=True)
+    finish_command(b, _cmd_bench_train)
 
 
 def _cmd_train(args, names: set[str]) -> int:

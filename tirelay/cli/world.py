@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from tirelay.cli.options import add_config_args, add_json_arg, add_seed_arg, count, load_config, positive_count
+from tirelay.cli.options import add_config_args, count, finish_command, load_config, positive_count
 from tirelay.types import POLICIES
 
 CONFIG_EPILOG = """\
@@ -23,10 +23,7 @@ def register(sub, bench_sub) -> None:
     p.add_argument("--worlds", type=positive_count, default=1024, help="worlds stepped together (default 1024)")
     p.add_argument("--steps", type=positive_count, default=200,
                    help="steps to run (default 200; with max_steps=200, one episode per world)")
-    add_seed_arg(p, "seed of the worlds and of the policy")
-    add_config_args(p)
-    add_json_arg(p)
-    p.set_defaults(func=_cmd_rollout, heavy=True)
+    finish_command(p, _cmd_rollout, seed="seed of the worlds and of the policy")
 
     p = sub.add_parser("calibrate", help="link probability vs distance, and the built-in policies' returns",
                        description="Evidence that the task is not degenerate: the link-probability curve "
@@ -34,10 +31,7 @@ def register(sub, bench_sub) -> None:
                                    "and heuristic on the config.")
     p.add_argument("--worlds", type=positive_count, default=1024,
                    help="worlds (one episode each) per built-in policy (default 1024)")
-    add_seed_arg(p, "seed of the worlds and of the policies")
-    add_config_args(p)
-    add_json_arg(p)
-    p.set_defaults(func=_cmd_calibrate, heavy=True)
+    finish_command(p, _cmd_calibrate, seed="seed of the worlds and of the policies")
 
     b = bench_sub.add_parser("env", help="world-steps/s of the Taichi env against the NumPy reference",
                              description="World-steps per second of the full step (dynamics, links, reward, "
@@ -48,9 +42,7 @@ def register(sub, bench_sub) -> None:
     b.add_argument("--seconds", type=float, default=2.0, help="time spent per measurement (default 2)")
     b.add_argument("--reference-max-worlds", type=count, default=1024,
                    help="skip the (slow) NumPy reference above this many worlds (default 1024)")
-    add_config_args(b)
-    add_json_arg(b)
-    b.set_defaults(func=_cmd_bench_env, heavy=True)
+    finish_command(b, _cmd_bench_env)
 
     p = sub.add_parser("config", help="list the config fields, or print a resolved config as TOML",
                        description="The fields of RelayConfig (the world: --set, [env]) and TrainConfig "
