@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from tirelay.config import NFZ_MODES, RelayConfig
-from tirelay.spec import FSPL_KM_GHZ_DB, N_ACC, N_TERMS
+from tirelay.spec import FSPL_KM_GHZ_DB, N_ACC, N_TERMS, obs_segments, state_segments
 
 # ---- int parameter slots -------------------------------------------------
 _IP_NAMES = [
@@ -96,7 +96,11 @@ _REGIONS = [
     ("bo", "covered", lambda d: (d["M"],)),
 ]
 REGION_NAMES = [r[1] for r in _REGIONS]
-IP_NAMES = _IP_NAMES + ["W"] + [f"OFF_{n.upper()}" for n in REGION_NAMES]
+# Where each observation / state segment starts (tirelay.spec): the kernels write through these.
+OBS_SEGMENT_NAMES = list(obs_segments(RelayConfig()))
+STATE_SEGMENT_NAMES = list(state_segments(RelayConfig()))
+IP_NAMES = (_IP_NAMES + ["W"] + [f"OFF_{n.upper()}" for n in REGION_NAMES]
+            + [f"OBS_AT_{n.upper()}" for n in OBS_SEGMENT_NAMES] + [f"STATE_AT_{n.upper()}" for n in STATE_SEGMENT_NAMES])
 IP = {name: i for i, name in enumerate(IP_NAMES)}
 
 # Elements between regions. Without it, with W a power of two every region of a world
@@ -139,6 +143,10 @@ class Layout:
                 "W": self.num_worlds}
         for name in REGION_NAMES:
             vals[f"OFF_{name.upper()}"] = self.regions[name][1]
+        for name, seg in obs_segments(c).items():
+            vals[f"OBS_AT_{name.upper()}"] = seg.start
+        for name, seg in state_segments(c).items():
+            vals[f"STATE_AT_{name.upper()}"] = seg.start
         return np.array([vals[n] for n in IP_NAMES], dtype=np.int32)
 
     def float_params(self) -> np.ndarray:

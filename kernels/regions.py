@@ -1,6 +1,7 @@
 """Slots of the int parameter block as compile-time constants, and small casts.
 
-`O[name]` is the slot in `ip` holding the offset of region `name` (see layout.py).
+`O[name]` is the slot in `ip` holding the offset of region `name` (see layout.py);
+`OBS_AT[segment]` / `STATE_AT[segment]` hold where a segment of tirelay.spec starts.
 """
 
 from tirelay.kernels.layout import IP
@@ -15,6 +16,9 @@ I_N, I_M, I_K, I_C, I_D, I_DS = IP["N"], IP["M"], IP["K"], IP["C"], IP["D"], IP[
 I_OBS_NFZ, I_MODE, I_MAX_STEPS, I_TRIES = IP["OBS_NFZ"], IP["MODE"], IP["MAX_STEPS"], IP["SPAWN_TRIES"]
 I_K_LO, I_K_HI = IP["K_LO"], IP["K_HI"]
 O = {name[4:].lower(): idx for name, idx in IP.items() if name.startswith("OFF_")}
+# slots holding where each observation (OBS_AT) and state (STATE_AT) segment starts (tirelay.spec)
+OBS_AT = {name[7:].lower(): idx for name, idx in IP.items() if name.startswith("OBS_AT_")}
+STATE_AT = {name[9:].lower(): idx for name, idx in IP.items() if name.startswith("STATE_AT_")}
 
 
 @ti.func

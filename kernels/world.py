@@ -9,8 +9,9 @@ serves every config.
 from tirelay import rng as R
 from tirelay.kernels.layout import FP, IP
 from tirelay.kernels.links import air_air_links, air_ground_links, relay_connectivity
-from tirelay.kernels.regions import (I_C, I_D, I_K, I_K_HI, I_K_LO, I_M, I_MAX_STEPS, I_MODE, I_N,
-                                     I_OBS_NFZ, I_DS, I_TRIES, INF, MODE_BLOCK, MODE_DESTROY, O, f32, u8)
+from tirelay.kernels.regions import (I_C, I_D, I_DS, I_K, I_K_HI, I_K_LO, I_M, I_MAX_STEPS, I_MODE, I_N,
+                                     I_OBS_NFZ, I_TRIES, INF, MODE_BLOCK, MODE_DESTROY, OBS_AT, STATE_AT, O, f32,
+                                     u8)
 from tirelay.kernels.rng import TWO_PI, draw_bits, uniform, world_key
 from tirelay.kernels.runtime import ti
 from tirelay.spec import (ACC_CONNECTIVITY, ACC_COVERAGE, ACC_ENERGY, ACC_NFZ, ACC_RETURN, ACC_TERMS, N_ACC,
@@ -104,24 +105,25 @@ def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.temp
                 fo[ob + d] = f32(0.0)
         else:
             x, y = fs[o_pos + 2 * i], fs[o_pos + 2 * i + 1]
-            fo[ob] = x
-            fo[ob + 1] = y
-            fo[ob + 2] = f32(fs[ip[O["battery_mah"]] + w * N + i] / cap)
-            fo[ob + 3] = f32((fs[ip[O["power_dbm"]] + w * N + i] - p_lo) / (p_hi - p_lo))
-            fo[ob + 4] = t_frac
+            fo[ob + ip[OBS_AT["own_pos"]]] = x
+            fo[ob + ip[OBS_AT["own_pos"]] + 1] = y
+            fo[ob + ip[OBS_AT["own_battery"]]] = f32(fs[ip[O["battery_mah"]] + w * N + i] / cap)
+            fo[ob + ip[OBS_AT["own_power"]]] = f32((fs[ip[O["power_dbm"]] + w * N + i] - p_lo) / (p_hi - p_lo))
+            fo[ob + ip[OBS_AT["time"]]] = t_frac
+            o_rel, o_seen = ob + ip[OBS_AT["gp_rel"]], ob + ip[OBS_AT["gp_covered"]]
             for j in range(M):
-                fo[ob + 5 + 2 * j] = fs[o_gp + 2 * j] - x
-                fo[ob + 6 + 2 * j] = fs[o_gp + 2 * j + 1] - y
-                fo[ob + 5 + 2 * M + j] = f32(0.0 if fresh else ti.cast(bo[o_cov + j], ti.f64))
-            base = ob + 5 + 3 * M
+                fo[o_rel + 2 * j] = fs[o_gp + 2 * j] - x
+                fo[o_rel + 2 * j + 1] = fs[o_gp + 2 * j + 1] - y
+                fo[o_seen + j] = f32(0.0 if fresh else ti.cast(bo[o_cov + j], ti.f64))
+            o_rel, o_flag = ob + ip[OBS_AT["uav_rel"]], ob + ip[OBS_AT["uav_alive"]]
             slot = 0
             for k in range(N):
                 if k != i:
-                    fo[base + 2 * slot] = fs[o_pos + 2 * k] - x
-                    fo[base + 2 * slot + 1] = fs[o_pos + 2 * k + 1] - y
-                    fo[base + 2 * (N - 1) + slot] = f32(bo[o_alive + k])
+                    fo[o_rel + 2 * slot] = fs[o_pos + 2 * k] - x
+                    fo[o_rel + 2 * slot + 1] = fs[o_pos + 2 * k + 1] - y
+                    fo[o_flag + slot] = f32(bo[o_alive + k])
                     slot += 1
-            base = ob + 5 + 3 * M + 3 * (N - 1)
+            base = ob + ip[OBS_AT["nfz"]]
             for k in range(n_zones):
                 is_[o_taken + k] = 0
             for s in range(n_slots):
@@ -146,22 +148,19 @@ def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.temp
                         fo[base + 4 * s + e] = f32(0.0)
     so = ip[O["state"]] + w * DS
     for a in range(2 * N):
-        fo[so + a] = fs[o_pos + a]
+        fo[so + ip[STATE_AT["uav_pos"]] + a] = fs[o_pos + a]
     for a in range(2 * M):
-        fo[so + 2 * N + a] = fs[o_gp + a]
+        fo[so + ip[STATE_AT["gp_pos"]] + a] = fs[o_gp + a]
     for a in range(3 * K):
-        fo[so + 2 * N + 2 * M + a] = fs[o_nfz + a]
-    base = so + 2 * N + 2 * M + 3 * K
+        fo[so + ip[STATE_AT["nfz"]] + a] = fs[o_nfz + a]
     for j in range(M):
-        fo[base + j] = f32(0.0 if fresh else ti.cast(bo[o_cov + j], ti.f64))
-    base += M
+        fo[so + ip[STATE_AT["gp_covered"]] + j] = f32(0.0 if fresh else ti.cast(bo[o_cov + j], ti.f64))
     for i in range(N):
-        fo[base + i] = f32(fs[ip[O["battery_mah"]] + w * N + i] / cap)
-        fo[base + N + i] = f32(bo[o_alive + i])
-    base += 2 * N
+        fo[so + ip[STATE_AT["battery"]] + i] = f32(fs[ip[O["battery_mah"]] + w * N + i] / cap)
+        fo[so + ip[STATE_AT["alive"]] + i] = f32(bo[o_alive + i])
     for k in range(K):
-        fo[base + k] = f32(1.0 if k < n_zones else 0.0)
-    fo[base + K] = t_frac
+        fo[so + ip[STATE_AT["nfz_present"]] + k] = f32(1.0 if k < n_zones else 0.0)
+    fo[so + ip[STATE_AT["time"]]] = t_frac
 
 
 @ti.func

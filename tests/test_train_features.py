@@ -11,7 +11,7 @@ import torch
 from tirelay.config import RelayConfig
 from tirelay.env import RelayEnv
 from tirelay.policies import make_policy
-from tirelay.spec import obs_segments, segments_size, state_segments
+from tirelay.spec import layout_table, obs_segments, segments_size, state_segments
 from tirelay.train.config import TrainConfig
 from tirelay.train.features import ObsFeatures, StateFeatures, distance_potential
 from tirelay.train.models import make_actor, make_critic
@@ -32,6 +32,14 @@ def test_segments_cover_the_flat_vectors_in_order():
     for cfg in (CFG, RelayConfig(n_uavs=1, n_ground=2, obs_nfz=0), RelayConfig(n_uavs=5, n_ground=7)):
         assert segments_size(obs_segments(cfg)) == cfg.obs_dim
         assert segments_size(state_segments(cfg)) == cfg.state_dim
+
+
+def test_the_docs_layout_tables_are_the_specs():
+    from pathlib import Path
+
+    notes = (Path(__file__).resolve().parents[1] / "docs" / "model-notes.md").read_text()
+    assert layout_table(obs_segments(RelayConfig())) in notes
+    assert layout_table(state_segments(RelayConfig())) in notes
 
 
 def test_observation_segments_hold_what_they_name():

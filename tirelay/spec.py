@@ -3,8 +3,10 @@
 Each segment has a name, a size (a function of N UAVs, M GPs, K_max zones and the
 `obs_nfz` slots), a per-entity width where it is a list of entities, and a meaning. The
 reference's concatenation (`tirelay.reference_parts.observation`, `global_state`), the
-docs' layout tables and the learners' entity encoders (`tirelay.train.features`) all
-read the same order; `tests/test_train_features.py` checks this file against the env.
+kernels (which write each segment at the offset `kernels/layout.py` takes from here), the
+docs' layout tables (docs/model-notes.md, checked against `layout_table`) and the
+learners' entity encoders (`tirelay.train.features`) all read the same order;
+`tests/test_train_features.py` checks this file against the env.
 
 Also defined once here: the free-space path-loss constant and the per-world episode
 accumulators (their slots in the kernels' `acc` region and the reference's totals).
