@@ -11,7 +11,7 @@ import numpy as np
 
 from tirelay import rng
 from tirelay.config import RelayConfig
-from tirelay.spec import FSPL_KM_GHZ_DB
+from tirelay.spec import FSPL_KM_GHZ_DB, obs_segments, segments_size, state_segments
 
 # ------------------------------------------------------------------ geometry
 
@@ -172,9 +172,6 @@ def observation(cfg: RelayConfig, i: int, uav_xy: np.ndarray, battery: np.ndarra
     if not alive[i]:
         return np.zeros(cfg.obs_dim, dtype=np.float32)
     p = uav_xy[i]
-    own = [p[0], p[1], battery[i] / cfg.battery_mah,
-           (power_dbm[i] - cfg.power_min_dbm) / (cfg.power_max_dbm - cfg.power_min_dbm),
-           t / cfg.max_steps]
     others = [k for k in range(cfg.n_uavs) if k != i]
     slots = np.zeros((cfg.obs_nfz, 4))
     if len(zones) > 0 and cfg.obs_nfz > 0:
@@ -183,9 +180,20 @@ def observation(cfg: RelayConfig, i: int, uav_xy: np.ndarray, battery: np.ndarra
         slots[: len(nearest), :2] = zones[nearest, :2] - p
         slots[: len(nearest), 2] = zones[nearest, 2]
         slots[: len(nearest), 3] = 1.0
-    parts = [own, (gp_xy - p).ravel(), covered, (uav_xy[others] - p).ravel(), alive[others],
-             slots.ravel()]
-    return np.concatenate([np.asarray(x, dtype=np.float64).ravel() for x in parts]).astype(np.float32)
+    return _by_segment(obs_segments(cfg), {
+        "own_pos": p, "own_battery": battery[i] / cfg.battery_mah,
+        "own_power": (power_dbm[i] - cfg.power_min_dbm) / (cfg.power_max_dbm - cfg.power_min_dbm),
+        "time": t / cfg.max_steps, "gp_rel": gp_xy - p, "gp_covered": covered,
+        "uav_rel": uav_xy[others] - p, "uav_alive": alive[others], "nfz": slots})
+
+
+def _by_segment(segments, values: dict) -> np.ndarray:
+    """The flat vector with each named segment (tirelay.spec) holding its value: float64
+    values, one float32 cast at the end."""
+    out = np.zeros(segments_size(segments), dtype=np.float64)
+    for name, seg in segments.items():
+        out[seg.slice] = np.asarray(values[name], dtype=np.float64).ravel()
+    return out.astype(np.float32)
 
 
 def global_state(cfg: RelayConfig, uav_xy: np.ndarray, battery: np.ndarray, alive: np.ndarray,
@@ -193,6 +201,6 @@ def global_state(cfg: RelayConfig, uav_xy: np.ndarray, battery: np.ndarray, aliv
                  nfz_count: int) -> np.ndarray:
     """The critic's state (state_dim,) float32. nfz: (K_max, 3), zero rows for absent zones."""
     present = np.arange(cfg.k_max) < nfz_count
-    parts = [uav_xy, gp_xy, nfz, covered, battery / cfg.battery_mah, alive, present,
-             [t / cfg.max_steps]]
-    return np.concatenate([np.asarray(x, dtype=np.float64).ravel() for x in parts]).astype(np.float32)
+    return _by_segment(state_segments(cfg), {
+        "uav_pos": uav_xy, "gp_pos": gp_xy, "nfz": nfz, "gp_covered": covered, "battery": battery / cfg.battery_mah,
+        "alive": alive, "nfz_present": present, "time": t / cfg.max_steps})

@@ -15,6 +15,7 @@ accumulators (their slots in the kernels' `acc` region and the reference's total
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 from tirelay.config import RelayConfig
 from tirelay.types import TERM_NAMES
@@ -65,6 +66,7 @@ def _layout(parts: list[tuple[str, int, int, str]]) -> dict[str, Segment]:
     return out
 
 
+@lru_cache(maxsize=128)  # the reference builds every observation through it: one dict per config
 def obs_segments(cfg: RelayConfig) -> dict[str, Segment]:
     """UAV i's observation, in order (docs/model-notes.md "Observation of UAV i")."""
     n, m = cfg.n_uavs, cfg.n_ground
@@ -81,6 +83,7 @@ def obs_segments(cfg: RelayConfig) -> dict[str, Segment]:
     ])
 
 
+@lru_cache(maxsize=128)
 def state_segments(cfg: RelayConfig) -> dict[str, Segment]:
     """The critic's global state, in order (docs/model-notes.md "Global state")."""
     n, m, k = cfg.n_uavs, cfg.n_ground, cfg.k_max
