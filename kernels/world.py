@@ -266,19 +266,34 @@ def cell_of(x, y, C) -> ti.i32:
     return cx * C + cy
 
 
+# Phases of a step, for `tirelay bench env --profile`: a step compiled with only some of them
+# (a compile-time mask) times what the others cost. The env always runs ALL_PHASES.
+PH_MOVE, PH_GPS, PH_AIR_GROUND, PH_AIR_AIR, PH_CONNECTIVITY, PH_REWARD, PH_OBS, PH_RESET = (1 << k for k in range(8))
+ALL_PHASES = (1 << 8) - 1
+
+
 @ti.func
-def step_world(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template()):
+def step_world(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(),
+               fp: ti.template(), ip: ti.template(), phases: ti.template()):
     N = ip[I_N]
     t = is_[ip[O["t"]] + w]
     key = world_key(is_[ip[O["seed"]] + w], is_[ip[O["world_id"]] + w], is_[ip[O["episode"]] + w], t + 1)
     n_zones = is_[ip[O["nfz_count"]] + w]
 
-    n_alive0, n_inside, n_hover, energy = move_uavs(w, act, fs, is_, fo, bo, fp, ip, n_zones)
-    move_gps(w, key, fs, fp, ip)
-    r_dist, r_comm, coverage = air_ground_links(w, key, fs, is_, fo, bo, fp, ip)
-    r_uav = air_air_links(w, key, fs, is_, fo, bo, fp, ip)
-    conn = relay_connectivity(w, is_, bo, ip)
-    r_explore = explore_reward(w, fs, is_, ip)
+    n_alive0, n_inside, n_hover, energy = 0, 0, 0, 0.0
+    r_dist, r_comm, coverage, r_uav, conn, r_explore = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    if ti.static(phases & PH_MOVE):
+        n_alive0, n_inside, n_hover, energy = move_uavs(w, act, fs, is_, fo, bo, fp, ip, n_zones)
+    if ti.static(phases & PH_GPS):
+        move_gps(w, key, fs, fp, ip)
+    if ti.static(phases & PH_AIR_GROUND):
+        r_dist, r_comm, coverage = air_ground_links(w, key, fs, is_, fo, bo, fp, ip)
+    if ti.static(phases & PH_AIR_AIR):
+        r_uav = air_air_links(w, key, fs, is_, fo, bo, fp, ip)
+    if ti.static(phases & PH_CONNECTIVITY):
+        conn = relay_connectivity(w, is_, bo, ip)
+    if ti.static(phases & PH_REWARD):
+        r_explore = explore_reward(w, fs, is_, ip)
     p_energy = energy / N / (fp[FP["battery_mah"]] / ip[I_MAX_STEPS])
     denom = ti.cast(ti.max(n_alive0, 1), ti.f64)
     p_nfz = n_inside / denom
@@ -329,12 +344,14 @@ def step_world(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo:
     for a in ti.static(range(N_ACC)):
         fs[o_acc + a] = f32(ti.cast(fs[o_acc + a], ti.f64) + ti.cast(f32(terms[a]), ti.f64))
 
-    write_obs_state(w, 0, fs, is_, fo, bo, fp, ip)
-    if done == 1:
-        finish_episode(w, t, fs, is_, fo, ip)
-        is_[ip[O["episode"]] + w] += 1
-        reset_world(w, fs, is_, bo, fp, ip)
-        write_obs_state(w, 1, fs, is_, fo, bo, fp, ip)
+    if ti.static(phases & PH_OBS):
+        write_obs_state(w, 0, fs, is_, fo, bo, fp, ip)
+    if ti.static(phases & PH_RESET):
+        if done == 1:
+            finish_episode(w, t, fs, is_, fo, ip)
+            is_[ip[O["episode"]] + w] += 1
+            reset_world(w, fs, is_, bo, fp, ip)
+            write_obs_state(w, 1, fs, is_, fo, bo, fp, ip)
 
 
 @ti.func
@@ -390,4 +407,15 @@ def step_kernel(act: ti.types.ndarray(), fs: ti.types.ndarray(), is_: ti.types.n
     if ti.static(serial):
         ti.loop_config(serialize=True)
     for w in range(ip[IP["W"]]):
-        step_world(w, act, fs, is_, fo, bo, fp, ip)
+        step_world(w, act, fs, is_, fo, bo, fp, ip, ALL_PHASES)
+
+
+@ti.kernel
+def step_phases_kernel(act: ti.types.ndarray(), fs: ti.types.ndarray(), is_: ti.types.ndarray(),
+                       fo: ti.types.ndarray(), bo: ti.types.ndarray(), fp: ti.types.ndarray(),
+                       ip: ti.types.ndarray(), serial: ti.template(), phases: ti.template()):
+    """step_kernel with only the `phases` (a PH_* mask) compiled in: for profiling alone."""
+    if ti.static(serial):
+        ti.loop_config(serialize=True)
+    for w in range(ip[IP["W"]]):
+        step_world(w, act, fs, is_, fo, bo, fp, ip, phases)

@@ -128,3 +128,23 @@ def test_state_dict_restores_the_simulator_exactly():
     assert all(torch.equal(a, b) for a, b in zip(after, again))
     with pytest.raises(ValueError, match="does not fit this env"):
         RelayEnv(cfg, 4, seed=3).load_state_dict(saved)
+
+
+def test_the_profiling_step_with_every_phase_is_the_step_and_a_phase_left_out_is_skipped():
+    from tirelay.bench import fixed_actions
+    from tirelay.kernels import world as K
+
+    cfg = RelayConfig(n_uavs=3, n_ground=4, max_steps=6, n_nfz=(1, 3))
+    a, b = RelayEnv(cfg, 8, seed=2), RelayEnv(cfg, 8, seed=2)
+    acts = fixed_actions(cfg, 8)
+    for _ in range(9):  # through an autoreset
+        a.step(acts)
+        b.profile_step(acts, K.ALL_PHASES)
+    for x, y in zip(a.state_dict().values(), b.state_dict().values(), strict=True):
+        assert torch.equal(x, y)
+    assert torch.equal(a.obs, b.obs) and torch.equal(a.info["p_ug"], b.info["p_ug"])
+    before = b.obs.clone()
+    b.profile_step(acts, K.ALL_PHASES & ~K.PH_OBS)
+    assert torch.equal(b.obs, before)  # observations not written
+    a.step(acts)
+    assert not torch.equal(a.obs, before)

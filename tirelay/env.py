@@ -114,6 +114,11 @@ class RelayEnv:
         self._kernels.step_kernel(actions, *self._args(), self._serial)
         return self._result
 
+    def profile_step(self, actions: torch.Tensor, phases: int) -> None:
+        """The step with only `phases` compiled in (a mask of `tirelay.kernels.world.PH_*`), for
+        timing phases (`tirelay bench env --profile`): the result is not a valid step."""
+        self._kernels.step_phases_kernel(actions, *self._args(), self._serial, phases)
+
     def _all_finite(self, actions: torch.Tensor) -> bool:
         if actions.numel() < TORCH_PARALLEL_GRAIN:
             return bool(torch.isfinite(actions).all())

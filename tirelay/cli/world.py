@@ -7,6 +7,8 @@ import argparse
 from tirelay.cli.options import add_config_args, count, finish_command, load_config, positive_count
 from tirelay.types import POLICIES
 
+DEFAULT_BENCH_WORLDS = [1, 64, 1024, 4096, 16384, 65536]
+
 CONFIG_EPILOG = """\
 examples:
   tirelay config fields                 # every RelayConfig and TrainConfig field, its default and meaning
@@ -37,11 +39,14 @@ def register(sub, bench_sub) -> None:
                              description="World-steps per second of the full step (dynamics, links, reward, "
                                          "observations, state, autoreset) for several batch sizes, Taichi "
                                          "against the NumPy reference, on fixed random actions.")
-    b.add_argument("--worlds", type=positive_count, nargs="+", default=[1, 64, 1024, 4096, 16384, 65536],
+    b.add_argument("--worlds", type=positive_count, nargs="+", default=DEFAULT_BENCH_WORLDS,
                    help="batch sizes to measure (default 1 64 1024 4096 16384 65536)")
     b.add_argument("--seconds", type=float, default=2.0, help="time spent per measurement (default 2)")
     b.add_argument("--reference-max-worlds", type=count, default=1024,
                    help="skip the (slow) NumPy reference above this many worlds (default 1024)")
+    b.add_argument("--profile", action="store_true",
+                   help="instead, the step's cost by phase (move, GP motion, links, connectivity, explore, "
+                        "observations, autoreset) at each --worlds (default then 1 4096 65536)")
     finish_command(b, _cmd_bench_env)
 
     p = sub.add_parser("config", help="list the config fields, or print a resolved config as TOML",
@@ -73,8 +78,12 @@ def _cmd_calibrate(args):
 
 
 def _cmd_bench_env(args):
-    from tirelay.bench import cmd_bench_env
+    from tirelay.bench import cmd_bench_env, cmd_bench_profile
 
+    if args.profile:
+        if args.worlds == DEFAULT_BENCH_WORLDS:
+            args.worlds = [1, 4096, 65536]
+        return cmd_bench_profile(args, load_config(args))
     return cmd_bench_env(args, load_config(args))
 
 
