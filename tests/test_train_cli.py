@@ -151,3 +151,18 @@ def test_set_takes_train_fields_too_in_train_and_refuses_them_elsewhere(tmp_path
     assert capsys.readouterr().err.strip().splitlines()[-1] == (
         "tirelay rollout: error: lr is a TrainConfig field: it sets how `tirelay train` learns, not the world this "
         "command runs")
+
+
+def test_threads_auto_takes_a_second_thread_only_on_an_idle_machine(monkeypatch):
+    import os
+
+    from tirelay.train import runner
+
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.2, 0.5, 0.5))
+    assert runner.resolve_threads(-1) == 2
+    monkeypatch.setattr(os, "getloadavg", lambda: (1.3, 1.0, 1.0))  # another job on the cores
+    assert runner.resolve_threads(-1) == 1
+    assert runner.resolve_threads(1) == 1 and runner.resolve_threads(0) == 0
+    args = build_parser().parse_args(["train", "--out", "x", "--threads", "auto"])
+    assert args.threads == -1 and TrainConfig(threads=args.threads).threads == -1

@@ -24,9 +24,10 @@ PRESETS = {
 
 
 def bench_train(env_cfg: RelayConfig, algo: str, seeds: int, preset: str, iterations: int = 1,
-                seconds: float = 10.0, warmup: int = 1, extra: dict | None = None) -> dict:
+                seconds: float = 10.0, warmup: int = 1, extra: dict | None = None, roofline: bool = True) -> dict:
     """World-steps/s of full iterations (after `warmup`): at least `iterations` and at least
-    `seconds` of them, with the time split between env.step, rollout policy and update."""
+    `seconds` of them, with the time split between env.step, rollout policy and update, and
+    (`roofline`) the update's FLOPs against the batched-GEMM roofline (train/efficiency.py)."""
     from tirelay.train.algos import make_learner
 
     if preset not in PRESETS:
@@ -52,6 +53,11 @@ def bench_train(env_cfg: RelayConfig, algo: str, seeds: int, preset: str, iterat
     median = sorted(per_iteration)[len(per_iteration) // 2]
     split = {k: learner.timings[k] - before[k] for k in before}
     iterations = len(per_iteration)
+    effi = None
+    if roofline:
+        from tirelay.train.efficiency import efficiency
+
+        effi = efficiency(learner, split["update"] / iterations, split["policy"] / iterations)
     steps = iterations * tc.iteration_steps * seeds
     return {"algo": algo, "preset": preset, "seeds": seeds, "worlds_per_replica": tc.worlds,
             "rollout_steps": tc.rollout_steps, "epochs": tc.epochs, "minibatches": tc.minibatches,
@@ -62,7 +68,7 @@ def bench_train(env_cfg: RelayConfig, algo: str, seeds: int, preset: str, iterat
             "world_steps_per_cpu_s": steps / cpu,
             "per_replica_world_steps_per_s": steps / wall / seeds,
             "median_iteration_world_steps_per_s": tc.iteration_steps * seeds / median,
-            "seconds": split, "share": {k: v / wall for k, v in split.items()}}
+            "seconds": split, "share": {k: v / wall for k, v in split.items()}, "efficiency": effi}
 
 
 def format_bench(results: list[dict]) -> str:
@@ -78,4 +84,17 @@ def format_bench(results: list[dict]) -> str:
                      f"{100 * share['policy']:.1f}%", f"{100 * share['update']:.1f}%"])
     header = ["preset", "algo", "seeds", "worlds", "world-steps/s", "(median iteration)", "per replica",
               "per CPU-second", "env.step", "rollout policy", "update"]
-    return format_table(header, rows)
+    lines = [format_table(header, rows)]
+    for r in results:
+        e = r.get("efficiency")
+        if not e:
+            continue
+        line = (f"seeds={r['seeds']}: update {e['update_gflop']:.2f} GFLOP per iteration at "
+                f"{e['update_gflops_achieved']:.1f} GFLOP/s, rollout policy {e['rollout_gflop']:.2f} GFLOP at "
+                f"{e['rollout_policy_gflops_achieved']:.1f} GFLOP/s")
+        if "roofline_gflops_1_thread" in e:
+            line += (f"; batched-GEMM roofline at its layer sizes {e['roofline_gflops_1_thread']:.1f} GFLOP/s on 1 "
+                     f"thread, {e['roofline_gflops_2_threads']:.1f} on 2: the update runs at "
+                     f"{100 * e['roofline_fraction_1']:.0f}% / {100 * e['roofline_fraction_2']:.0f}% of them")
+        lines.append(line)
+    return "\n".join(lines)

@@ -196,9 +196,10 @@ class TrainConfig:
     tensorboard: bool = False
     """Also write TensorBoard events (needs the tensorboard package)."""
     threads: int = 1
-    """torch intra-op threads (0 = torch's default, one per core). 1 by default: with more, torch's
-    OpenMP workers spin between ops and compete with the simulator's threads and other jobs
-    (5.6-8.7x slower measured on a shared 2-core machine, docs/training.md)."""
+    """torch intra-op threads (0 = torch's default, one per core; -1 = auto: 2 when the machine is
+    otherwise idle, else 1). 1 by default: with more, torch's OpenMP workers spin between ops and
+    compete with the simulator's threads and other jobs (5.6-8.7x slower measured on a shared
+    2-core machine; 1.4x faster on the quiet one, docs/training.md)."""
 
     def __post_init__(self) -> None:
         eps = self.eps if self.eps is not None else (PAPER_EPS if self.algo == "mixgreedy" else 0.0)
@@ -292,7 +293,7 @@ class TrainConfig:
         need(self.seed >= 0, f"seed must be >= 0, got {self.seed}")
         need(self.eval_every >= 0, f"eval_every must be >= 0 (0 = off), got {self.eval_every}")
         need(self.eval_worlds >= 1, f"eval_worlds must be >= 1, got {self.eval_worlds}")
-        need(self.threads >= 0, f"threads must be >= 0 (0 = torch's default), got {self.threads}")
+        need(self.threads >= -1, f"threads must be >= -1 (0 = torch's default, -1 = auto), got {self.threads}")
         need(self.rollout_steps * self.worlds >= self.minibatches,
              f"minibatches={self.minibatches} exceeds the {self.rollout_steps * self.worlds} world-steps "
              "of an iteration")

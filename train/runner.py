@@ -14,6 +14,7 @@ written, and `Interrupted` says how to continue.
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -32,12 +33,29 @@ from tirelay.train.logger import MetricsLog, plot_learning_curve
 RESUMABLE_CHANGES = ("steps", "checkpoint_every", "tensorboard", "threads", "eval_every", "eval_worlds")
 
 
-def set_threads(threads: int) -> None:
-    """torch's intra-op thread count for this process (0 leaves torch's default)."""
-    if threads > 0:
-        import torch
+# `threads = -1` (auto) takes 2 torch threads only when the 1-minute load average, this
+# process's start-up included, is under this: a second thread is 1.4x faster on an idle
+# 2-core machine and several times slower on a shared one.
+AUTO_THREADS_MAX_LOAD = 0.5
 
-        torch.set_num_threads(threads)
+
+def resolve_threads(threads: int) -> int:
+    """The thread count `threads` means here: -1 (auto) -> 2 on an idle machine with 2+ cores, else 1."""
+    if threads != -1:
+        return threads
+    cores = os.cpu_count() or 1
+    return 2 if cores >= 2 and os.getloadavg()[0] < AUTO_THREADS_MAX_LOAD else 1
+
+
+def set_threads(threads: int) -> int:
+    """torch's intra-op thread count for this process (0 leaves torch's default, -1 is auto);
+    returns the count used."""
+    import torch
+
+    n = resolve_threads(threads)
+    if n > 0:
+        torch.set_num_threads(n)
+    return torch.get_num_threads()
 
 
 def prepare_resume(run_dir: Path, changes: dict, env_changes: bool) -> tuple[RelayConfig, TrainConfig, dict | None]:
@@ -102,7 +120,9 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
     atomic_write_text(run_dir / "config.toml", run_config_toml(env_cfg, tc))
     interrupts.raise_if_requested()
 
-    set_threads(tc.threads)
+    used = set_threads(tc.threads)
+    if tc.threads == -1 and progress:
+        print(f"threads auto: {used} torch thread(s) (1-minute load {os.getloadavg()[0]:.2f})", file=sys.stderr)
     learner = make_learner(env_cfg, tc)  # MAPPO (mappo, mixgreedy), MADDPG or MASAC
     interrupts.raise_if_requested()
     wall = 0.0

@@ -30,6 +30,11 @@ once. --resume on a folder stopped before its first checkpoint starts that run a
 the beginning, with its saved config.toml.
 """
 
+def threads_arg(text: str) -> int:
+    """--threads N, or auto (-1)."""
+    return -1 if text.strip().lower() == "auto" else count(text)
+
+
 _CHOICES = {"algo": ALGOS, "eps_correction": EPS_CORRECTIONS, "activation": ACTIVATIONS, "features": FEATURES,
             "encoder": ENCODERS, "pretrain": PRETRAINS}
 
@@ -48,6 +53,8 @@ def add_train_config_flags(p: argparse.ArgumentParser) -> None:
         kw = dict(dest=f.name, default=argparse.SUPPRESS, help=help_)
         if f.type == "bool":
             p.add_argument(flag, action=argparse.BooleanOptionalAction, **kw)
+        elif f.name == "threads":
+            p.add_argument(flag, type=threads_arg, metavar="N|auto", **kw)
         elif f.type == "int":
             p.add_argument(flag, type=count, metavar="N", **kw)
         elif f.type in ("float", "float | None"):
@@ -104,7 +111,10 @@ def register(sub, bench_sub) -> None:
     b.add_argument("--seconds", type=float, default=10.0, help="and at least this long (default 10 s)")
     b.add_argument("--worlds", type=positive_count, default=None,
                    help="worlds per replica (default: the preset's)")
-    b.add_argument("--threads", type=count, default=1, help="torch intra-op threads (default 1; 0 = torch's default)")
+    b.add_argument("--threads", type=threads_arg, default=1,
+                   help="torch intra-op threads, or auto (2 on an idle machine, else 1) (default 1; 0 = torch's default)")
+    b.add_argument("--no-roofline", dest="roofline", action="store_false",
+                   help="skip the FLOP count and the batched-GEMM roofline (a few seconds per measurement)")
     finish_command(b, _cmd_bench_train)
 
 
@@ -179,11 +189,12 @@ def _replica_index(text: str) -> int:
 def _cmd_bench_train(args) -> int:
     from tirelay.train.bench import bench_train, format_bench
 
-    cfg, _ = load_run_config(args)
+    cfg, train_sets = load_run_config(args, train_ok=True)  # --set also takes train fields: rollout_steps=64
     results = []
     for s in args.seeds:
-        extra = {"threads": args.threads, **({} if args.worlds is None else {"worlds": args.worlds})}
-        r = bench_train(cfg, args.algo, s, args.preset, args.iterations, args.seconds, extra=extra)
+        extra = {"threads": args.threads, **({} if args.worlds is None else {"worlds": args.worlds}), **train_sets}
+        r = bench_train(cfg, args.algo, s, args.preset, args.iterations, args.seconds, extra=extra,
+                        roofline=args.roofline)
         results.append(r)
         print(f"seeds={s}: {r['world_steps_per_s']:,.0f} world-steps/s", flush=True)
     print(format_bench(results))
