@@ -19,6 +19,18 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+
+def read_toml(path: str | Path, what: str = "config", error: type[Exception] = ValueError) -> dict[str, Any]:
+    """A TOML file as a dict; one-line errors naming `what` for a missing file or bad TOML.
+    The one TOML reader of the configs, run folders and sweep files."""
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{what} file not found: {p}")
+    try:
+        return tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{what} {p} is not valid TOML: {e}") from None
+
 def did_you_mean(name: str, known) -> str:
     """' (did you mean a or b?)' with the (at most 3) closest of `known`, or ''."""
     import difflib
@@ -316,10 +328,8 @@ class RelayConfig:
 
         The fields may stand at top level or in an `[env]` table.
         """
-        p = Path(path)
-        if not p.exists():
-            raise FileNotFoundError(f"config file not found: {p}")
-        return cls.from_toml_text(p.read_text(), source=str(p))
+        data = read_toml(path)
+        return cls.from_dict(data["env"] if isinstance(data.get("env"), dict) else data)
 
     @classmethod
     def from_toml_text(cls, text: str, source: str = "<text>") -> "RelayConfig":

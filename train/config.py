@@ -9,17 +9,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import sys
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from tirelay.config import RelayConfig, unknown_fields_error
+from tirelay.config import RelayConfig, read_toml, unknown_fields_error
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 OFFPOLICY_ALGOS = ("masac", "maddpg")  # replay-buffer baselines (train/offpolicy.py, docs/baselines.md)
 ALGOS = ("mixgreedy", "mappo", *OFFPOLICY_ALGOS)
@@ -347,12 +342,7 @@ def run_config_toml(env: RelayConfig, train: TrainConfig) -> str:
 def read_run_config(path: str | Path) -> tuple[RelayConfig, dict[str, Any]]:
     """A TOML file's env config (top level or `[env]`) and its `[train]` table (a dict)."""
     p = Path(path)
-    if not p.exists():
-        raise FileNotFoundError(f"config file not found: {p}")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"config {p} is not valid TOML: {e}") from None
+    data = read_toml(p)
     train = data.pop("train", {})
     if not isinstance(train, dict):
         raise ValueError(f"config {p}: [train] must be a table, got {train!r}")

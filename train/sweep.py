@@ -20,21 +20,15 @@ from __future__ import annotations
 
 import itertools
 import re
-import sys
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from tirelay.config import RelayConfig, did_you_mean
+from tirelay.config import RelayConfig, did_you_mean, read_toml
 from tirelay.train.config import FIELD_KINDS, TrainConfig
 from tirelay.train.evaluate import EVAL_SEED
 from tirelay.train.naming import format_value, pretty
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 ENV_FIELDS = tuple(f.name for f in fields(RelayConfig))
 TRAIN_FIELDS = tuple(f.name for f in fields(TrainConfig))
@@ -205,10 +199,7 @@ def _grid(where: str, table: dict) -> dict[str, list]:
 
 
 def load_sweep_file(path: Path) -> dict:
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise SweepError(f"sweep file {path} is not valid TOML: {e}") from None
+    data = read_toml(path, "sweep file", SweepError)
     for key, value in data.items():
         if key not in _TOP:
             raise SweepError(f"{path}: unknown table [{key}]; allowed: {', '.join(f'[{k}]' for k in _TOP)}")
