@@ -129,8 +129,8 @@ def test_config_show_prints_a_config_file_that_reads_back(tmp_path, capsys):
 def test_ray_failures_are_one_line_with_the_fix(monkeypatch):
     import types
 
-    from tirelay.train.sweep import SweepError
-    from tirelay.train.sweep_exec import connect_ray
+    from tirelay.train.experiments.sweep import SweepError
+    from tirelay.train.experiments.sweep_exec import connect_ray
 
     class AuthenticationError(Exception):
         pass

@@ -8,7 +8,7 @@ import textwrap
 import pytest
 
 from tirelay.cli import main
-from tirelay.train.sweep import SweepError, bundled_names, plan_sweep, resolve_sweep_file
+from tirelay.train.experiments.sweep import SweepError, bundled_names, plan_sweep, resolve_sweep_file
 
 BASE = """
 [env]

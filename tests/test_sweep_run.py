@@ -19,7 +19,7 @@ import time
 
 import pytest
 
-from tirelay.train.report import AVERAGE_COLUMNS, ONSET_COLUMNS, PAPER_COLUMNS, TEST_COLUMNS
+from tirelay.train.experiments.report import AVERAGE_COLUMNS, ONSET_COLUMNS, PAPER_COLUMNS, TEST_COLUMNS
 
 SWEEP = """
 [sweep]

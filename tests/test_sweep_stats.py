@@ -21,10 +21,10 @@ import math
 
 import pytest
 
-from tirelay.train.report import AVERAGE_COLUMNS, TEST_COLUMNS, write_report
-from tirelay.train.stats import compare, decay_onset, mean_ci, smooth
-from tirelay.train.sweep import RunPlan, SweepPlan
-from tirelay.train.sweep_exec import PLAN_NAME, RESULT_FORMAT, RESULT_NAME
+from tirelay.train.experiments.report import AVERAGE_COLUMNS, TEST_COLUMNS, write_report
+from tirelay.train.experiments.stats import compare, decay_onset, mean_ci, smooth
+from tirelay.train.experiments.sweep import RunPlan, SweepPlan
+from tirelay.train.experiments.sweep_exec import PLAN_NAME, RESULT_FORMAT, RESULT_NAME
 from tirelay.rollout import EPISODE_METRICS
 
 A, B = [2.0, 6.0], [1.0, 1.0, 1.0]

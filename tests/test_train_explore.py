@@ -9,8 +9,8 @@ import torch
 
 from tirelay.config import RelayConfig
 from tirelay.train.config import TrainConfig
-from tirelay.train.explore import behaviour_log_prob
-from tirelay.train.nets import gaussian_log_prob
+from tirelay.train.learners.explore import behaviour_log_prob
+from tirelay.train.networks.nets import gaussian_log_prob
 
 SMALL_ENV = RelayConfig(n_uavs=2, n_ground=3, max_steps=50)
 
@@ -45,7 +45,7 @@ def test_mappo_refuses_a_nonzero_epsilon():
 
 
 def test_share_of_replaced_actions_matches_epsilon_per_replica():
-    from tirelay.train.learner import MAPPO
+    from tirelay.train.learners.mappo import MAPPO
 
     eps = 0.3
     tc = TrainConfig(eps=eps, eps_decay=1.0, eps_min=0.0, worlds=128, seeds=2, rollout_steps=20, hidden=8,

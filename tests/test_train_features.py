@@ -13,8 +13,8 @@ from tirelay.env import RelayEnv
 from tirelay.policies import make_policy
 from tirelay.spec import layout_table, obs_segments, segments_size, state_segments
 from tirelay.train.config import TrainConfig
-from tirelay.train.features import ObsFeatures, StateFeatures, distance_potential
-from tirelay.train.models import make_actor, make_critic
+from tirelay.train.networks.features import ObsFeatures, StateFeatures, distance_potential
+from tirelay.train.networks.models import make_actor, make_critic
 
 CFG = RelayConfig(n_uavs=3, n_ground=5, n_nfz=(2, 4))
 

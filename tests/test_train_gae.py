@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from tirelay.train.gae import gae, next_values_for
+from tirelay.train.learners.gae import gae, next_values_for
 
 
 def test_gae_and_returns_match_a_hand_computed_case_with_truncation_and_termination():

@@ -7,7 +7,7 @@ from tirelay.policies import make_policy
 from tirelay.train.checkpoint import TrainedPolicy, replica_actor
 from tirelay.train.config import TrainConfig
 from tirelay.train.evaluate import evaluate
-from tirelay.train.learner import MAPPO
+from tirelay.train.learners.mappo import MAPPO
 
 SMALL = RelayConfig(n_uavs=2, n_ground=3, max_steps=50)
 

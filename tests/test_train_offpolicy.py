@@ -13,9 +13,9 @@ import torch
 from tirelay.config import RelayConfig
 from tirelay.train.algos import make_learner
 from tirelay.train.config import TrainConfig
-from tirelay.train.masac import alpha_loss
-from tirelay.train.offpolicy_nets import SquashedGaussianActor, soft_update, squashed_gaussian_log_prob
-from tirelay.train.replay import ReplayBuffer
+from tirelay.train.learners.masac import alpha_loss
+from tirelay.train.networks.offpolicy_nets import SquashedGaussianActor, soft_update, squashed_gaussian_log_prob
+from tirelay.train.learners.replay import ReplayBuffer
 
 # max_steps=10 crosses truncations; destroy mode, many zones and small batteries add deaths
 ENV = RelayConfig(n_uavs=2, n_ground=3, max_steps=10, nfz_mode="destroy", n_nfz=6, battery_mah=400.0)

@@ -7,8 +7,8 @@ import torch
 
 from tirelay.config import RelayConfig
 from tirelay.train.config import TrainConfig
-from tirelay.train.learner import MAPPO
-from tirelay.train.pretrain import pretrain_from_heuristic
+from tirelay.train.learners.mappo import MAPPO
+from tirelay.train.learners.pretrain import pretrain_from_heuristic
 
 # max_steps=10 so the three iterations cross truncations; destroy mode and small batteries
 # add terminations and dead UAVs (death masking)
@@ -44,7 +44,7 @@ def test_a_population_replica_equals_its_solo_run(variant):
     for mp, ms in zip(pop_m, solo_m):
         for key in ("return_mean", "policy_loss", "value_loss", "approx_kl"):
             torch.testing.assert_close(mp[key][1], ms[key][0], rtol=1e-4, atol=1e-6, equal_nan=True)
-    assert int(solo.done.sum()) > 0 and not bool(solo.alive.all())  # truncations and deaths happened
+    assert int(solo.done.sum()) > 0 and not bool(solo.ro.alive.all())  # truncations and deaths happened
 
 
 def test_replicas_of_a_population_differ():

@@ -16,10 +16,10 @@ from tirelay.train.checkpoint import TrainedPolicy
 from tirelay.train.config import TrainConfig
 from tirelay.train.eval_curve import CURVE_SEED, EvalCurve
 from tirelay.train.evaluate import evaluate
-from tirelay.train.features import distance_potential
-from tirelay.train.learner import MAPPO
+from tirelay.train.networks.features import distance_potential
+from tirelay.train.learners.mappo import MAPPO
 from tirelay.train.logger import training_curve
-from tirelay.train.pretrain import pretrain_from_heuristic
+from tirelay.train.learners.pretrain import pretrain_from_heuristic
 from tirelay.train.runner import train
 
 ENV = RelayConfig(n_uavs=2, n_ground=3, max_steps=8)
@@ -99,7 +99,7 @@ def test_the_training_curve_weights_episodes_over_a_window():
 
 def test_the_zone_potential_is_zero_outside_and_minus_one_per_uav_share_at_a_centre():
     from tirelay.spec import state_segments
-    from tirelay.train.features import nfz_potential
+    from tirelay.train.networks.features import nfz_potential
 
     cfg = RelayConfig(n_uavs=2, n_ground=3, n_nfz=1)
     env = RelayEnv(cfg, 4, seed=0)
@@ -118,7 +118,7 @@ def test_the_zone_potential_is_zero_outside_and_minus_one_per_uav_share_at_a_cen
 
 def test_the_shield_keeps_planned_positions_out_of_observed_zones_and_leaves_others_alone():
     from tirelay.spec import obs_segments
-    from tirelay.train.shield import MARGIN, shield_moves
+    from tirelay.train.networks.shield import MARGIN, shield_moves
 
     cfg = RelayConfig(n_nfz=4)
     env = RelayEnv(cfg, 256, seed=9)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from tirelay.train.valuenorm import ValueNorm
+from tirelay.train.learners.valuenorm import ValueNorm
 
 
 def test_value_norm_matches_the_debiased_running_moments_per_member():

@@ -1,9 +1,8 @@
-"""`tirelay bench env`: world-steps/s of the full env step, Taichi against the NumPy reference;
-with --profile, the step's cost by phase."""
+"""What `tirelay bench env` measures (its command: tirelay/cli/world.py): world-steps/s of
+the full env step, and with --profile the step's cost by phase."""
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import platform
@@ -46,36 +45,6 @@ def measure(env, actions: torch.Tensor, seconds: float, min_steps: int = 3) -> t
         elapsed = time.perf_counter() - start
         if elapsed >= seconds and steps >= min_steps:
             return env.num_worlds * steps / elapsed, steps
-
-
-def cmd_bench_env(args: argparse.Namespace, config: RelayConfig) -> int:
-    from tirelay.cli.options import write_json
-    from tirelay.tables import format_table
-    from tirelay.env import RelayEnv
-    from tirelay.reference import ReferenceEnv
-
-    machine = machine_description()
-    rows, results = [], []
-    for W in args.worlds:
-        if W < 1:
-            raise ValueError(f"--worlds must be >= 1, got {W}")
-        actions = fixed_actions(config, W)
-        fast_sps, steps = measure(RelayEnv(config, W, seed=0), actions, args.seconds)
-        ref_sps = None
-        if W <= args.reference_max_worlds:
-            ref_sps, _ = measure(ReferenceEnv(config, W, seed=0), actions, min(args.seconds, 2.0), min_steps=1)
-        results.append({"worlds": W, "taichi_world_steps_per_s": fast_sps, "taichi_steps_per_s": fast_sps / W,
-                        "reference_world_steps_per_s": ref_sps, "measured_steps": steps})
-        rows.append([str(W), f"{fast_sps:,.0f}", f"{fast_sps / W:,.1f}",
-                     f"{ref_sps:,.0f}" if ref_sps else "-", f"{fast_sps / ref_sps:,.0f}x" if ref_sps else "-"])
-        print(f"  W={W}: {fast_sps:,.0f} world-steps/s", flush=True)
-    print()
-    print(f"full step (dynamics, links, reward, observations, state, autoreset), "
-          f"{config.n_uavs} UAVs, {config.n_ground} GPs, {config.n_nfz} NFZs, fixed random actions")
-    print(f"machine: {machine['cpu']}, {machine['cores']} cores, Taichi threads {machine['taichi_threads']}")
-    print(format_table(["worlds", "Taichi world-steps/s", "Taichi steps/s", "NumPy ref world-steps/s", "speed-up"], rows))
-    write_json(args.json, {"machine": machine, "config": config.to_dict(), "results": results})
-    return 0
 
 
 # Phases in step order (kernels/world.py), each timed as what it adds to the step compiled
@@ -125,24 +94,3 @@ def profile_step(config: RelayConfig, worlds: int, seconds: float, rounds: int =
     total = sum(costs)
     return [{"phase": n, "us_per_step": 1e6 * c, "ns_per_world_step": 1e9 * c / worlds, "share": c / total}
             for n, c in zip(names, costs)]
-
-
-def cmd_bench_profile(args: argparse.Namespace, config: RelayConfig) -> int:
-    from tirelay.cli.options import write_json
-    from tirelay.tables import format_table
-
-    machine = machine_description()
-    out = {}
-    for W in args.worlds:
-        rows = profile_step(config, W, args.seconds)
-        out[str(W)] = rows
-        total = sum(r["us_per_step"] for r in rows)
-        print(f"\n{W} world(s): {total:,.1f} us per step = {1e6 * W / total:,.0f} world-steps/s")
-        print(format_table(["phase", "us/step", "ns/world-step", "share"],
-                           [[r["phase"], f"{r['us_per_step']:,.1f}", f"{r['ns_per_world_step']:,.1f}",
-                             f"{100 * r['share']:.0f}%"] for r in rows]))
-    print(f"\nmachine: {machine['cpu']}, {machine['cores']} cores, Taichi threads {machine['taichi_threads']}; "
-          "a phase's cost is what it adds to the step compiled with the phases above it (fastest single "
-          "step over 10 interleaved rounds); autoreset is a full reset / max_steps; small negatives are noise")
-    write_json(args.json, {"machine": machine, "config": config.to_dict(), "profile": out})
-    return 0

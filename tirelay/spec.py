@@ -5,7 +5,7 @@ Each segment has a name, a size (a function of N UAVs, M GPs, K_max zones and th
 reference's concatenation (`tirelay.reference_parts.observation`, `global_state`), the
 kernels (which write each segment at the offset `kernels/layout.py` takes from here), the
 docs' layout tables (docs/model-notes.md, checked against `layout_table`) and the
-learners' entity encoders (`tirelay.train.features`) all read the same order;
+learners' entity encoders (`tirelay.train.networks.features`) all read the same order;
 `tests/test_train_features.py` checks this file against the env.
 
 Also defined once here: the free-space path-loss constant and the per-world episode

@@ -9,20 +9,20 @@ from __future__ import annotations
 
 from tirelay.config import RelayConfig
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
-from tirelay.train.nets import copy_members
+from tirelay.train.networks.nets import copy_members
 
 
 def make_learner(env_config: RelayConfig, tc: TrainConfig):
     """The learner of `tc.algo`: `MAPPO` (mixgreedy, mappo), `MADDPG` or `MASAC`."""
     if tc.algo == "maddpg":
-        from tirelay.train.maddpg import MADDPG
+        from tirelay.train.learners.maddpg import MADDPG
 
         return MADDPG(env_config, tc)
     if tc.algo == "masac":
-        from tirelay.train.masac import MASAC
+        from tirelay.train.learners.masac import MASAC
 
         return MASAC(env_config, tc)
-    from tirelay.train.learner import MAPPO
+    from tirelay.train.learners.mappo import MAPPO
 
     return MAPPO(env_config, tc)
 
@@ -32,9 +32,9 @@ def offpolicy_actor(seeds: int, env_config: RelayConfig, tc: TrainConfig):
     if tc.algo not in OFFPOLICY_ALGOS:
         raise ValueError(f"{tc.algo!r} is not an off-policy algo ({OFFPOLICY_ALGOS})")
     if tc.algo == "maddpg":
-        from tirelay.train.maddpg import make_actor
+        from tirelay.train.learners.maddpg import make_actor
     else:
-        from tirelay.train.masac import make_actor
+        from tirelay.train.learners.masac import make_actor
     return make_actor(seeds, env_config, tc)
 
 
@@ -46,7 +46,7 @@ def offpolicy_replica_actor(payload: dict, env_config: RelayConfig, tc: TrainCon
     one = offpolicy_actor(1, env_config, tc)
     copy_members(one, full, slice(replica * env_config.n_uavs, (replica + 1) * env_config.n_uavs))
     if tc.algo == "maddpg":
-        from tirelay.train.maddpg import noise_std
+        from tirelay.train.learners.maddpg import noise_std
 
         one.explore_std = noise_std(tc, int(payload["learner"].get("env_steps", tc.steps)))
     return one

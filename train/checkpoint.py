@@ -16,9 +16,9 @@ import torch
 from tirelay.config import RelayConfig
 from tirelay.io import atomic_write_bytes
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
-from tirelay.train.models import make_actor
-from tirelay.train.shield import shield_moves
-from tirelay.train.nets import Actor, copy_members
+from tirelay.train.networks.models import make_actor
+from tirelay.train.networks.shield import shield_moves
+from tirelay.train.networks.nets import Actor, copy_members
 
 FORMAT = "tirelay-train-checkpoint"
 VERSION = 1

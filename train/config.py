@@ -16,13 +16,13 @@ from typing import Any
 from tirelay.config import RelayConfig, read_toml, unknown_fields_error
 
 
-OFFPOLICY_ALGOS = ("masac", "maddpg")  # replay-buffer baselines (train/offpolicy.py, docs/baselines.md)
+OFFPOLICY_ALGOS = ("masac", "maddpg")  # replay-buffer baselines (train/learners/offpolicy.py, docs/baselines.md)
 ALGOS = ("mixgreedy", "mappo", *OFFPOLICY_ALGOS)
 EPS_CORRECTIONS = ("none", "mixture", "drop")
 ACTIVATIONS = ("tanh", "relu")
-FEATURES = ("raw", "rich")  # tirelay.train.features
+FEATURES = ("raw", "rich")  # tirelay.train.networks.features
 ENCODERS = ("mlp", "set")
-PRETRAINS = ("none", "heuristic")  # tirelay.train.pretrain  # tirelay.train.nets, tirelay.train.setnets
+PRETRAINS = ("none", "heuristic")  # tirelay.train.learners.pretrain  # tirelay.train.networks.nets, tirelay.train.networks.setnets
 PAPER_EPS = 0.97  # the paper's best initial ε (§5, Fig. 10)
 
 
@@ -88,7 +88,7 @@ class TrainConfig:
     even where R_dist is flat at 0; it leaves the optimal policy unchanged (Ng et al. 1999)."""
     shaping_nfz: float = 0.0
     """Potential-based shaping toward the outside of no-fly zones (learner only, like shaping): Φ = -shaping_nfz x
-    each live UAV's depth inside zones as a fraction of the radius (train/features.py nfz_potential)."""
+    each live UAV's depth inside zones as a fraction of the radius (train/networks/features.py nfz_potential)."""
     value_norm: bool = True
     """Learn values of returns normalised by a running mean/std (MAPPO's ValueNorm)."""
     value_norm_beta: float = 0.99999
@@ -116,7 +116,7 @@ class TrainConfig:
     critic_per_agent: bool = False
     """One centralised critic per UAV (the paper's literal layout); default: one per replica (same target V(s))."""
 
-    # --- kickstart (train/pretrain.py) ---
+    # --- kickstart (train/learners/pretrain.py) ---
     pretrain: str = "none"
     """'heuristic': before the first iteration, behaviour-clone the built-in heuristic into the actors and fit
     the critic to its returns (one heuristic episode in each of pretrain_worlds fresh worlds per replica);
@@ -133,7 +133,7 @@ class TrainConfig:
 
     shield: bool = False
     """Project each UAV's move out of the no-fly zones in its observation before the env sees it (part of the
-    policy: training, evaluation and rendering; train/shield.py)."""
+    policy: training, evaluation and rendering; train/networks/shield.py)."""
 
     # --- Mix-Greedy exploration (Algorithm 1 lines 7-11, 16-17) ---
     eps: float | None = None

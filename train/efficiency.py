@@ -1,5 +1,5 @@
 """How far the learner is from the machine's limit: FLOPs of an iteration against the batched-
-GEMM roofline at the layer sizes it uses (`tirelay bench train --profile`).
+GEMM roofline at the layer sizes it uses (`tirelay bench train`).
 
 FLOPs are counted by torch (`torch.utils.flop_counter.FlopCounterMode`: matmuls, forward and
 backward) over one rollout and one update. The roofline is this machine's measured speed of

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import torch
 
-from tirelay.train.shield import shield_moves
+from tirelay.train.networks.shield import shield_moves
 
 CURVE_SEED = 2_000_003  # training uses seed .. seed + S - 1, `tirelay eval` 1_000_003 and up
 CURVE_COLUMNS = ("eval_return", "eval_coverage", "eval_connectivity")

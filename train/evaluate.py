@@ -13,7 +13,7 @@ import torch
 
 from tirelay.config import RelayConfig
 from tirelay.rollout import EpisodeCollector, EpisodeStats
-from tirelay.train.stats import mean_ci
+from tirelay.train.experiments.stats import mean_ci
 
 EVAL_SEED = 1_000_003  # far from training seeds (seed .. seed + S - 1); training refuses nothing, eval checks
 MAX_EVAL_WORLDS = 4096  # worlds per batch; more episodes run in further batches (seed + 1, ...)

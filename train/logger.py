@@ -10,9 +10,9 @@ from pathlib import Path
 
 from tirelay.io import atomic_save_png, atomic_write_text
 from tirelay.train.eval_curve import CURVE_COLUMNS
-from tirelay.train.learner import LEARN_COLUMNS
-from tirelay.train.population import EPISODE_COLUMNS
-from tirelay.train.offpolicy import OFFPOLICY_COLUMNS
+from tirelay.train.learners.mappo import LEARN_COLUMNS
+from tirelay.train.learners.population import EPISODE_COLUMNS
+from tirelay.train.learners.offpolicy import OFFPOLICY_COLUMNS
 
 METRIC_COLUMNS = (*EPISODE_COLUMNS, *LEARN_COLUMNS, *OFFPOLICY_COLUMNS, *CURVE_COLUMNS)  # empty where an algo has no such number
 COLUMNS = ("iteration", "seed", "env_steps", "wall_s", "sps", *METRIC_COLUMNS)

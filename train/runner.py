@@ -26,7 +26,7 @@ from tirelay.train.algos import make_learner
 from tirelay.train.checkpoint import CHECKPOINT_NAME, configs_of, load_checkpoint, save_checkpoint
 from tirelay.train.config import TrainConfig, read_run_config, run_config_toml
 from tirelay.train.eval_curve import EvalCurve
-from tirelay.train.population import PopulationLearner
+from tirelay.train.learners.population import PopulationLearner
 from tirelay.train.logger import MetricsLog, plot_learning_curve
 
 # TrainConfig fields that a resumed run may change (the rest define the run).
@@ -130,7 +130,7 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
         learner.load_state_dict(payload["learner"])
         wall = float(payload["extra"].get("wall_s", 0.0))
     if payload is None and tc.pretrain == "heuristic":
-        from tirelay.train.pretrain import pretrain_from_heuristic
+        from tirelay.train.learners.pretrain import pretrain_from_heuristic
 
         t0 = time.perf_counter()
         fit = pretrain_from_heuristic(learner)

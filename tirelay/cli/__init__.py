@@ -64,6 +64,14 @@ def main(argv: list[str] | None = None) -> int:
         except interrupts.Interrupted as e:
             print(f"\ntirelay {_name(args)}: {e.message or 'interrupted; nothing was written'}", file=sys.stderr)
             return e.exit_code
+        except Exception:
+            signum = interrupts.requested()
+            if signum is None:
+                raise
+            # raised by the interruption itself (e.g. a C extension's import turns it into
+            # "ImportError: initialization failed"): the stop, not a bug
+            print(f"\ntirelay {_name(args)}: interrupted; nothing was written", file=sys.stderr)
+            return 128 + signum
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -75,6 +83,7 @@ def _run(args: argparse.Namespace) -> int:
         if getattr(args, "heavy", False):
             print(f"tirelay {name}: loading torch and Taichi, compiling kernels (cached after the first run)...",
                   file=sys.stderr, flush=True)
+            _load_heavy_modules()
         return int(args.func(args) or 0)
     except USER_ERRORS as e:
         print(f"tirelay {name}: error: {_one_line(e)}", file=sys.stderr)
@@ -84,6 +93,18 @@ def _run(args: argparse.Namespace) -> int:
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+
+
+def _load_heavy_modules() -> None:
+    """Import the C extensions every heavy command needs with signals deferred: a Ctrl-C
+    inside a C extension's initialisation would surface as an ImportError."""
+    from tirelay import interrupts
+
+    with interrupts.deferred():
+        import cv2  # noqa: F401
+        import taichi  # noqa: F401
+        import torch  # noqa: F401
+    interrupts.raise_if_requested()
 
 
 def _name(args: argparse.Namespace | None) -> str:

@@ -59,8 +59,8 @@ def register(sub, bench_sub) -> None:
 
 def _cmd_sweep(args) -> int:
     from tirelay.tables import format_table
-    from tirelay.train import sweep_exec as ex
-    from tirelay.train.sweep import bundled_dir, bundled_names, plan_sweep, resolve_sweep_file
+    from tirelay.train.experiments import sweep_exec as ex
+    from tirelay.train.experiments.sweep import bundled_dir, bundled_names, plan_sweep, resolve_sweep_file
 
     if args.list:
         for name in bundled_names():
@@ -111,13 +111,13 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_sweep_run(args) -> int:
-    from tirelay.train.sweep_exec import worker
+    from tirelay.train.experiments.sweep_exec import worker
 
     return worker(args.sweep_dir, args.run)
 
 
 def _cmd_report(args) -> int:
-    from tirelay.train.report import write_report
+    from tirelay.train.experiments.report import write_report
 
     dirs = [Path(d) for d in args.sweep_dirs]
     if len(dirs) > 1 and not args.out:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from tirelay.cli.options import add_config_args, count, finish_command, load_config, positive_count
+from tirelay.cli.options import add_config_args, count, finish_command, load_config, positive_count, write_json
 from tirelay.types import POLICIES
 
 DEFAULT_BENCH_WORLDS = [1, 64, 1024, 4096, 16384, 65536]
@@ -65,26 +65,106 @@ def register(sub, bench_sub) -> None:
     p.set_defaults(subparser=p)
 
 
-def _cmd_rollout(args):
-    from tirelay.commands import cmd_rollout
+def _cmd_rollout(args) -> int:
+    from tirelay.calibration import evaluate_policy
+    from tirelay.tables import metrics_table
 
-    return cmd_rollout(args, load_config(args))
+    config = load_config(args)
+    stats = evaluate_policy(config, args.policy, args.worlds, args.steps, args.seed, progress=True)
+    if stats.episodes == 0:
+        print(f"no episode finished within {args.steps} steps (max_steps={config.max_steps}); run longer")
+        return 1
+    summary = stats.summary()
+    print(f"policy {args.policy}: {stats.episodes} episodes over {args.worlds} worlds (mean ± 95% CI half-width)")
+    print(metrics_table({args.policy: summary}))
+    write_json(args.json, {"policy": args.policy, "worlds": args.worlds, "steps": args.steps,
+                           "seed": args.seed, "config": config.to_dict(), "metrics": summary})
+    return 0
 
 
-def _cmd_calibrate(args):
-    from tirelay.commands import cmd_calibrate
+def _cmd_calibrate(args) -> int:
+    from tirelay.calibration import DISTANCES_M, POWERS_DBM, evaluate_policy, link_curve
+    from tirelay.tables import format_table, metrics_table
 
-    return cmd_calibrate(args, load_config(args))
+    config = load_config(args)
+    powers, dists = list(POWERS_DBM), list(DISTANCES_M)
+    curves = link_curve(config, powers, dists)
+    print("mean air-ground link probability (over shadowing and Rayleigh fading) by transmit power and "
+          "horizontal distance")
+    print(format_table(["power \\ dist"] + [f"{d} m" for d in dists],
+                       [[f"{p} dBm"] + [f"{v:.2f}" for v in row] for p, row in zip(powers, curves)]))
+    print()
+    summaries = {}
+    for name in POLICIES:
+        summaries[name] = evaluate_policy(config, name, args.worlds, config.max_steps, args.seed).summary()
+    print(f"built-in policies, one episode in each of {args.worlds} worlds (mean ± 95% CI half-width)")
+    print(metrics_table(summaries))
+    ret = {n: summaries[n]["return"] for n in summaries}
+    best_floor = max(ret["random"]["mean"], ret["hover"]["mean"])
+    lead = ret["heuristic"]["mean"] - best_floor
+    ok = lead > 3 * (ret["heuristic"]["ci95"] + max(ret["random"]["ci95"], ret["hover"]["ci95"]))
+    print()
+    print(f"heuristic leads the better of random/hover by {lead:.1f} return ({100 * lead / abs(best_floor):.0f}%): "
+          f"{'not degenerate' if ok else 'WARNING: heuristic does not clearly win'}")
+    write_json(args.json, {"config": config.to_dict(), "link_probability": {
+        "powers_dbm": powers, "distances_m": dists, "air_ground": curves},
+        "policies": summaries, "heuristic_lead": lead, "heuristic_clearly_wins": bool(ok)})
+    return 0 if ok else 1
 
 
-def _cmd_bench_env(args):
-    from tirelay.bench import cmd_bench_env, cmd_bench_profile
-
+def _cmd_bench_env(args) -> int:
     if args.profile:
-        if args.worlds == DEFAULT_BENCH_WORLDS:
-            args.worlds = [1, 4096, 65536]
-        return cmd_bench_profile(args, load_config(args))
-    return cmd_bench_env(args, load_config(args))
+        return _cmd_bench_profile(args)
+    from tirelay.bench import fixed_actions, machine_description, measure
+    from tirelay.env import RelayEnv
+    from tirelay.reference import ReferenceEnv
+    from tirelay.tables import format_table
+
+    config = load_config(args)
+    machine = machine_description()
+    rows, results = [], []
+    for W in args.worlds:
+        actions = fixed_actions(config, W)
+        fast_sps, steps = measure(RelayEnv(config, W, seed=0), actions, args.seconds)
+        ref_sps = None
+        if W <= args.reference_max_worlds:
+            ref_sps, _ = measure(ReferenceEnv(config, W, seed=0), actions, min(args.seconds, 2.0), min_steps=1)
+        results.append({"worlds": W, "taichi_world_steps_per_s": fast_sps, "taichi_steps_per_s": fast_sps / W,
+                        "reference_world_steps_per_s": ref_sps, "measured_steps": steps})
+        rows.append([str(W), f"{fast_sps:,.0f}", f"{fast_sps / W:,.1f}",
+                     f"{ref_sps:,.0f}" if ref_sps else "-", f"{fast_sps / ref_sps:,.0f}x" if ref_sps else "-"])
+        print(f"  W={W}: {fast_sps:,.0f} world-steps/s", flush=True)
+    print()
+    print(f"full step (dynamics, links, reward, observations, state, autoreset), "
+          f"{config.n_uavs} UAVs, {config.n_ground} GPs, {config.n_nfz} NFZs, fixed random actions")
+    print(f"machine: {machine['cpu']}, {machine['cores']} cores, Taichi threads {machine['taichi_threads']}")
+    print(format_table(["worlds", "Taichi world-steps/s", "Taichi steps/s", "NumPy ref world-steps/s", "speed-up"],
+                       rows))
+    write_json(args.json, {"machine": machine, "config": config.to_dict(), "results": results})
+    return 0
+
+
+def _cmd_bench_profile(args) -> int:
+    from tirelay.bench import machine_description, profile_step
+    from tirelay.tables import format_table
+
+    config = load_config(args)
+    worlds = [1, 4096, 65536] if args.worlds == DEFAULT_BENCH_WORLDS else args.worlds
+    machine = machine_description()
+    out = {}
+    for W in worlds:
+        rows = profile_step(config, W, args.seconds)
+        out[str(W)] = rows
+        total = sum(r["us_per_step"] for r in rows)
+        print(f"\n{W} world(s): {total:,.1f} us per step = {1e6 * W / total:,.0f} world-steps/s")
+        print(format_table(["phase", "us/step", "ns/world-step", "share"],
+                           [[r["phase"], f"{r['us_per_step']:,.1f}", f"{r['ns_per_world_step']:,.1f}",
+                             f"{100 * r['share']:.0f}%"] for r in rows]))
+    print(f"\nmachine: {machine['cpu']}, {machine['cores']} cores, Taichi threads {machine['taichi_threads']}; "
+          "a phase's cost is what it adds to the step compiled with the phases above it (fastest single "
+          "step over 10 interleaved rounds); autoreset is a full reset / max_steps; small negatives are noise")
+    write_json(args.json, {"machine": machine, "config": config.to_dict(), "profile": out})
+    return 0
 
 
 def _cmd_config_fields(args) -> int:

@@ -5,7 +5,7 @@ hidden/2 units: the per-entity activations of a minibatch are E times an MLP's, 
 memory traffic, not the matmuls, sets the cost), applied to every entity of that type; the embeddings are pooled by a masked mean and a masked max, so the
 output cannot depend on the entities' order or count. A context embedding (the UAV's own
 state, or the time for the critic) joins the pools, and a head MLP maps them to the
-output. Inputs come from `tirelay.train.features` ('rich' entities), which parses the
+output. Inputs come from `tirelay.train.networks.features` ('rich' entities), which parses the
 documented observation layout of whatever env config the network is run on.
 
 Shapes: P population members, B rows, E entities of width w: tokens (P, B, E, w).
@@ -19,8 +19,8 @@ import torch
 from torch import nn
 
 from tirelay.config import RelayConfig
-from tirelay.train.features import GP_WIDTH, NFZ_WIDTH, OWN_WIDTH, UAV_WIDTH, ObsFeatures, StateFeatures
-from tirelay.train.nets import GaussianPolicy, PopMLP
+from tirelay.train.networks.features import GP_WIDTH, NFZ_WIDTH, OWN_WIDTH, UAV_WIDTH, ObsFeatures, StateFeatures
+from tirelay.train.networks.nets import GaussianPolicy, PopMLP
 
 def masked_pools(h: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
     """(P, B, E, H) embeddings, (P, B, E) mask or None -> (P, B, 2H) mean and max over the masked

@@ -106,7 +106,7 @@ class Actor(GaussianPolicy):
         super().__init__()
         self.seeds, self.n_agents, self.shared, self.obs_dim = seeds, n_agents, shared, obs_dim
         self.pop = seeds if shared else seeds * n_agents
-        self.features = features  # tirelay.train.features.ObsFeatures, or None for the raw observation
+        self.features = features  # tirelay.train.networks.features.ObsFeatures, or None for the raw observation
         in_dim = obs_dim if features is None else features.dim
         self.mlp = PopMLP(self.pop, [in_dim] + [hidden] * layers + [act_dim], activation)
         self.agent_bias = nn.Parameter(torch.zeros(self.pop, n_agents, hidden)) if shared else None
@@ -141,7 +141,7 @@ class Critic(nn.Module):
         super().__init__()
         self.seeds, self.per_agent = seeds, per_agent
         self.pop = seeds * per_agent
-        self.features = features  # tirelay.train.features.StateFeatures, or None for the raw state
+        self.features = features  # tirelay.train.networks.features.StateFeatures, or None for the raw state
         in_dim = state_dim if features is None else features.dim
         self.mlp = PopMLP(self.pop, [in_dim] + [hidden] * layers + [1], activation)
 

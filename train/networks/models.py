@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from tirelay.config import RelayConfig
 from tirelay.train.config import TrainConfig
-from tirelay.train.features import ObsFeatures, StateFeatures
-from tirelay.train.nets import Actor, Critic
-from tirelay.train.setnets import SetActor, SetCritic
+from tirelay.train.networks.features import ObsFeatures, StateFeatures
+from tirelay.train.networks.nets import Actor, Critic
+from tirelay.train.networks.setnets import SetActor, SetCritic
 
 
 def make_actor(seeds: int, env_cfg: RelayConfig, tc: TrainConfig) -> Actor | SetActor:
@@ -20,7 +20,7 @@ def make_actor(seeds: int, env_cfg: RelayConfig, tc: TrainConfig) -> Actor | Set
         feats = None if tc.features == "raw" else ObsFeatures(tc.features, env_cfg)
         actor = Actor(seeds, env_cfg.n_uavs, env_cfg.obs_dim, tc.hidden, tc.layers, tc.activation,
                       tc.log_std_init, tc.share_policy, features=feats)
-    actor.shield = tc.shield  # the zone shield is part of the policy (train/shield.py)
+    actor.shield = tc.shield  # the zone shield is part of the policy (train/networks/shield.py)
     return actor
 
 

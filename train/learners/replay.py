@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import torch
 
-from tirelay.train.nets import take
+from tirelay.train.networks.nets import take
 
 FIELDS = ("obs", "state", "action", "reward", "next_obs", "next_state", "terminated", "alive", "truncated")
 

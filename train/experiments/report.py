@@ -12,10 +12,10 @@ from pathlib import Path
 from scipy import stats as sps
 
 from tirelay.io import atomic_write_text
-from tirelay.train import report_plots as plots
-from tirelay.train.report_data import LAST_FRACTION, SweepData, baseline_of, load_sweep, term_values
-from tirelay.train.stats import ONSET_BASE, ONSET_DROP, compare, decay_onset, fmt_p, mean_ci
-from tirelay.train.naming import pretty
+from tirelay.train.experiments import report_plots as plots
+from tirelay.train.experiments.report_data import LAST_FRACTION, SweepData, baseline_of, load_sweep, term_values
+from tirelay.train.experiments.stats import ONSET_BASE, ONSET_DROP, compare, decay_onset, fmt_p, mean_ci
+from tirelay.train.experiments.naming import pretty
 from tirelay.types import TERM_NAMES
 
 AVERAGE_COLUMNS = ("setting", "method", "run", "seeds", "average reward (eval) ± 95% CI", "95% CI",

@@ -25,8 +25,8 @@ import torch
 from tirelay.config import RelayConfig
 from tirelay.env import RelayEnv
 from tirelay.train.config import TrainConfig
-from tirelay.train.population import PopulationLearner
-from tirelay.train.replay import ReplayBuffer
+from tirelay.train.learners.population import PopulationLearner
+from tirelay.train.learners.replay import ReplayBuffer
 
 # off-policy diagnostics, NaN for MAPPO (metrics.csv columns after the LEARN ones)
 OFFPOLICY_COLUMNS = ("alpha", "q_mean", "noise_std")

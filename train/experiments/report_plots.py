@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 
 from tirelay.io import atomic_save_png
-from tirelay.train.report_data import SweepData, aligned
-from tirelay.train.stats import decay_onset, mean_ci, t_quantile
-from tirelay.train.naming import format_value, pretty
+from tirelay.train.experiments.report_data import SweepData, aligned
+from tirelay.train.experiments.stats import decay_onset, mean_ci, t_quantile
+from tirelay.train.experiments.naming import format_value, pretty
 from tirelay.types import TERM_NAMES
 
 

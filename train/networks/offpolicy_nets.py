@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from tirelay.train.nets import PopMLP, gaussian_log_prob
+from tirelay.train.networks.nets import PopMLP, gaussian_log_prob
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0  # MASAC's log-std range (CleanRL's), reached smoothly through tanh
 LOG_2 = math.log(2.0)

@@ -28,7 +28,7 @@ from typing import Any
 from tirelay.config import RelayConfig, did_you_mean, read_toml
 from tirelay.train.config import FIELD_KINDS, TrainConfig
 from tirelay.train.evaluate import EVAL_SEED
-from tirelay.train.naming import format_value, pretty
+from tirelay.train.experiments.naming import format_value, pretty
 
 ENV_FIELDS = tuple(f.name for f in fields(RelayConfig))
 TRAIN_FIELDS = tuple(f.name for f in fields(TrainConfig))

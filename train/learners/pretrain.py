@@ -25,8 +25,8 @@ import torch
 from tirelay import interrupts
 from tirelay.env import RelayEnv
 from tirelay.policies import HeuristicPolicy
-from tirelay.train.gae import gae
-from tirelay.train.nets import take
+from tirelay.train.learners.gae import gae
+from tirelay.train.networks.nets import take
 
 PRETRAIN_SEED = 3_000_017  # far from training seeds, `tirelay eval`'s 1_000_003 and the eval curve's
 MINIBATCH = 4096  # rows per member per gradient step

@@ -24,9 +24,9 @@ import copy
 
 import torch
 
-from tirelay.train.nets import clip_grad_norm_per_member
-from tirelay.train.offpolicy import OffPolicyLearner, explained_variance, joint_action, masked_mean, td_target
-from tirelay.train.offpolicy_nets import QCritic, TanhActor, soft_update
+from tirelay.train.networks.nets import clip_grad_norm_per_member
+from tirelay.train.learners.offpolicy import OffPolicyLearner, explained_variance, joint_action, masked_mean, td_target
+from tirelay.train.networks.offpolicy_nets import QCritic, TanhActor, soft_update
 
 
 def noise_std(tc, world_steps: int) -> float:

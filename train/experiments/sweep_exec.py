@@ -33,7 +33,7 @@ from typing import Any
 
 from tirelay.io import atomic_write_json, atomic_write_text
 from tirelay.train.config import OFFPOLICY_ALGOS
-from tirelay.train.sweep import RunPlan, SweepError, SweepPlan
+from tirelay.train.experiments.sweep import RunPlan, SweepError, SweepPlan
 
 PLAN_NAME = "sweep.json"
 RESULT_NAME = "result.json"
@@ -153,7 +153,7 @@ def worker(sweep_dir: str | Path, name: str) -> int:
     """Train (or resume) run `name` of the sweep, evaluate it, write its result.json."""
     from tirelay import interrupts
     from tirelay.train.config import TrainConfig, read_run_config
-    from tirelay.train.run_eval import evaluate_run
+    from tirelay.train.experiments.run_eval import evaluate_run
     from tirelay.train.runner import train
 
     sweep_dir = Path(sweep_dir)

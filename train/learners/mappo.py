@@ -23,14 +23,14 @@ import torch
 from tirelay.config import RelayConfig
 from tirelay.env import RelayEnv
 from tirelay.train.config import TrainConfig
-from tirelay.train.explore import behaviour_log_prob, replace_actions
-from tirelay.train.features import distance_potential, nfz_potential
-from tirelay.train.gae import gae, next_values_for
-from tirelay.train.shield import shield_moves
-from tirelay.train.models import make_actor, make_critic
-from tirelay.train.nets import clip_grad_norm_per_member, gaussian_log_prob, take
-from tirelay.train.population import PopulationLearner
-from tirelay.train.valuenorm import ValueNorm
+from tirelay.train.learners.explore import behaviour_log_prob, replace_actions
+from tirelay.train.networks.features import distance_potential, nfz_potential
+from tirelay.train.learners.gae import gae, next_values_for
+from tirelay.train.networks.shield import shield_moves
+from tirelay.train.networks.models import make_actor, make_critic
+from tirelay.train.networks.nets import clip_grad_norm_per_member, gaussian_log_prob, take
+from tirelay.train.learners.population import PopulationLearner
+from tirelay.train.learners.valuenorm import ValueNorm
 
 # MAPPO's learning metrics of one iteration (metrics.csv columns after the episode ones)
 LEARN_COLUMNS = ("eps", "policy_loss", "value_loss", "entropy", "approx_kl", "clip_frac", "explained_var",

@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from tirelay.train.stats import mean_ci, smooth
-from tirelay.train.sweep import RunPlan, SweepPlan
-from tirelay.train.sweep_exec import load_plan, read_result
+from tirelay.train.experiments.stats import mean_ci, smooth
+from tirelay.train.experiments.sweep import RunPlan, SweepPlan
+from tirelay.train.experiments.sweep_exec import load_plan, read_result
 from tirelay.types import TERM_NAMES
 
 LAST_FRACTION = 0.10

@@ -1,0 +1,1 @@
+"""Experiments over many runs: sweep files, their resumable workers, evaluation of a finished run, reports, statistics and naming."""

@@ -1,0 +1,1 @@
+"""Learners and what they are built from: MAPPO / Mix-Greedy MAPPO (`mappo.py`), the off-policy baselines (`offpolicy.py`, `masac.py`, `maddpg.py`), their shared population bookkeeping, replay, GAE, value normalisation, ε-replacement and the heuristic kickstart."""
