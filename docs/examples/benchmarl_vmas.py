@@ -53,4 +53,5 @@ if __name__ == "__main__":
     task = sys.argv[1] if len(sys.argv) > 1 else "navigation"
     t1 = run(task, 1)  # set-up and one iteration
     t7 = run(task, 7)
-    print(f"BenchMARL MAPPO on VMAS {task}: {6 * 8192 / (t7 - t1):,.0f} frames/s (iterations 2..7; one iteration alone {t1:.1f} s)")
+    print(f"BenchMARL MAPPO on VMAS {task}: {6 * 8192 / (t7 - t1):,.0f} frames/s (iterations 2..7; "
+          f"one iteration alone {t1:.1f} s)")
