@@ -31,6 +31,12 @@ def read_toml(path: str | Path, what: str = "config", error: type[Exception] = V
     except tomllib.TOMLDecodeError as e:
         raise error(f"{what} {p} is not valid TOML: {e}") from None
 
+def need(ok: bool, msg: str) -> None:
+    """The validators' one check: a ValueError with `msg` (which names the field and the value)."""
+    if not ok:
+        raise ValueError(msg)
+
+
 def did_you_mean(name: str, known) -> str:
     """' (did you mean a or b?)' with the (at most 3) closest of `known`, or ''."""
     import difflib
@@ -236,10 +242,6 @@ class RelayConfig:
 
     # --------------------------------------------------------------- validation
     def validate(self) -> None:
-        def need(ok: bool, msg: str) -> None:
-            if not ok:
-                raise ValueError(msg)
-
         for f in fields(self):
             v = getattr(self, f.name)
             if isinstance(v, bool):

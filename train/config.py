@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from tirelay.config import RelayConfig, read_toml, unknown_fields_error
+from tirelay.config import RelayConfig, need, read_toml, unknown_fields_error
 
 
 OFFPOLICY_ALGOS = ("masac", "maddpg")  # replay-buffer baselines (train/learners/offpolicy.py, docs/baselines.md)
@@ -231,10 +231,6 @@ class TrainConfig:
 
     # ---------------------------------------------------------- validation
     def validate(self) -> None:
-        def need(ok: bool, msg: str) -> None:
-            if not ok:
-                raise ValueError(msg)
-
         for f in fields(self):
             v = getattr(self, f.name)
             want = FIELD_KINDS[f.name]
