@@ -5,6 +5,7 @@ import torch
 
 from tirelay import RelayConfig
 from tirelay.env import RelayEnv
+from tirelay.spec import obs_segments
 from tirelay.types import INFO_DOC
 
 
@@ -90,8 +91,9 @@ def test_truncation_autoresets_in_the_same_step():
     assert env.t.tolist() == [0, 0, 0] and env.episode.tolist() == [1, 1, 1]
     assert (res.info["episode_length"] == 5).all()
     assert not torch.equal(res.info["final_obs"], res.obs)
-    assert (res.obs[:, :, 4] == 0).all()  # time fraction of a fresh episode
-    assert torch.allclose(res.info["final_obs"][:, :, 4], torch.ones(3, 3))
+    t = obs_segments(env.config)["time"].start
+    assert (res.obs[:, :, t] == 0).all()  # time fraction of a fresh episode
+    assert torch.allclose(res.info["final_obs"][:, :, t], torch.ones(3, 3))
 
 
 def test_empty_batteries_terminate_uavs_and_then_the_world():

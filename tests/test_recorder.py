@@ -5,7 +5,7 @@ import torch
 
 from tirelay import RelayConfig
 from tirelay.env import RelayEnv
-from tirelay.recorder import Recorder
+from tirelay.render.recorder import Recorder
 
 
 def record(cfg, worlds, steps, seed=0):

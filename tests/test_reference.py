@@ -12,6 +12,7 @@ from tirelay import rng
 from tirelay.config import RelayConfig
 from tirelay.reference import ReferenceEnv
 from tirelay.reference_parts import fspl_db, link_prob, relay_connectivity
+from tirelay.spec import obs_segments, state_segments
 from tirelay.types import INFO_DOC, TERM_NAMES
 
 from reference_helpers import hover, place, random_actions  # noqa: E402  (tests/ is on sys.path)
@@ -279,7 +280,7 @@ def test_batteries_running_out_terminate_uavs_then_the_world():
     # autoreset: the new episode
     assert env.episode[0] == 1 and env.t[0] == 0 and env.alive[0].all()
     assert torch.all(env.battery_mah[0] == 20.0) and torch.all(env.explore[0] == 0)
-    assert torch.all(out.obs[0, :, 2] == 1.0)
+    assert torch.all(out.obs[0, :, obs_segments(cfg)["own_battery"].start] == 1.0)
 
 
 def test_truncation_at_max_steps_resets_in_the_same_step():
@@ -291,10 +292,12 @@ def test_truncation_at_max_steps_resets_in_the_same_step():
     out = env.step(hover(env))
     assert out.truncated.all() and out.info["done"].all() and not out.terminated.any()
     assert torch.all(out.info["episode_length"] == 5)
-    assert torch.all(out.info["final_obs"][..., 4] == 1.0)  # t / max_steps of the last step
-    assert torch.all(out.obs[..., 3:5] == 0.0)  # first obs: power 0, t 0
+    obs, state = obs_segments(cfg), state_segments(cfg)
+    assert torch.all(out.info["final_obs"][..., obs["time"].start] == 1.0)  # t / max_steps of the last step
+    assert torch.all(out.obs[..., obs["own_power"].start:obs["time"].stop] == 0.0)  # first obs: power 0, t 0
     assert not torch.equal(out.obs, out.info["final_obs"])
-    assert torch.all(out.info["final_state"][:, -1] == 1.0) and torch.all(out.state[:, -1] == 0.0)
+    t = state["time"].start
+    assert torch.all(out.info["final_state"][:, t] == 1.0) and torch.all(out.state[:, t] == 0.0)
     assert env.episode.tolist() == [1, 1] and env.t.tolist() == [0, 0]
     terms = out.info["episode_terms"]
     assert terms.shape == (2, len(TERM_NAMES)) and torch.all(terms[:, TERM_NAMES.index("p_hover")] == 5.0)

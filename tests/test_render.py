@@ -1,4 +1,4 @@
-"""The renderer and the video writers as a specification (tirelay.render, tirelay.video, `tirelay render`)."""
+"""The renderer and the video writers as a specification (tirelay.render, tirelay.render.video, `tirelay render`)."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ import cv2
 import numpy as np
 import pytest
 
-from tirelay import video
+from tirelay.render import video
 from tirelay.cli import main
 from tirelay.config import RelayConfig
 from tirelay.render import DEAD_BGR, LINK_UG_BGR, LINK_UU_BGR, Renderer, uav_colour
-from tirelay.video import VideoWriterError, open_video
+from tirelay.render.video import VideoWriterError, open_video
 
 CFG = RelayConfig(n_uavs=2, n_ground=2, n_nfz=1)
 SIZE = 400

@@ -14,9 +14,9 @@ import tirelay  # noqa: F401  (registers tirelay/Relay-v0)
 from tirelay.config import RelayConfig
 from tirelay.env import RelayEnv
 from tirelay.gym_env import RelayGymEnv, RelayVectorEnv
-from tirelay.live_render import RENDER_FPS
+from tirelay.render.live import RENDER_FPS
 from tirelay.pettingzoo_env import RelayParallelEnv, env as aec_env
-from tirelay.recorder import Recorder
+from tirelay.render.recorder import Recorder
 from tirelay.render import Renderer
 
 CFG = RelayConfig(n_uavs=2, n_ground=3, max_steps=12)

@@ -13,7 +13,7 @@ Gymnasium's `SyncVectorEnv` (same-step autoreset) would batch it.
 
 Rendering: `render_mode="rgb_array"` (both; `gymnasium.make(..., render_mode="rgb_array_list")`
 adds Gymnasium's RenderCollection) draws the world with the off-screen renderer
-(tirelay.live_render): `render()` returns an RGB (render_size, render_size, 3) uint8 image,
+(tirelay.render.live): `render()` returns an RGB (render_size, render_size, 3) uint8 image,
 the vector env a tuple of them, one per world (or per world of `render_worlds`).
 """
 
@@ -31,7 +31,7 @@ from tirelay.config import RelayConfig
 from tirelay.env import RelayEnv
 from tirelay.interop import (as_actions, episode_metrics, fresh_seed, numpy_views, scalars,
                              step_metrics, uav_action_space, uav_observation_space)
-from tirelay.live_render import DEFAULT_SIZE, RENDER_FPS, LiveView, check_render_mode
+from tirelay.render.live import DEFAULT_SIZE, RENDER_FPS, LiveView, check_render_mode
 
 
 def joint_observation_space(config: RelayConfig) -> gym.spaces.Box:

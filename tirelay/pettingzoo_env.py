@@ -22,7 +22,7 @@ from tirelay.config import RelayConfig
 from tirelay.env import RelayEnv
 from tirelay.interop import (as_actions, episode_metrics, fresh_seed, numpy_views, scalars,
                              state_space, step_metrics, uav_action_space, uav_observation_space)
-from tirelay.live_render import DEFAULT_SIZE, RENDER_FPS, LiveView, check_render_mode
+from tirelay.render.live import DEFAULT_SIZE, RENDER_FPS, LiveView, check_render_mode
 
 
 class RelayParallelEnv(ParallelEnv):

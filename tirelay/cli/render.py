@@ -31,7 +31,7 @@ OpenCV's MPEG-4 Part 2 (mp4v), which desktop players play. Files appear atomical
 
 
 def register(sub, bench_sub) -> None:
-    from tirelay.video import CODECS
+    from tirelay.render.video import CODECS
 
     p = sub.add_parser("render", help="draw a rollout of a policy to an MP4 video and/or a PNG snapshot",
                        description="Run a policy on a batch of worlds with the Recorder on and draw them, "
@@ -91,7 +91,7 @@ def _load_source(args):
 def record(config, policy, worlds: int, steps: int, seed: int, progress: bool = True):
     """Run `policy` on `worlds` worlds for `steps` steps; the Recorder's arrays (steps + 1 frames)."""
     from tirelay.env import RelayEnv
-    from tirelay.recorder import Recorder
+    from tirelay.render.recorder import Recorder
 
     env = RelayEnv(config, worlds, seed=seed)
     rec = Recorder(env, list(range(worlds)))
@@ -140,7 +140,7 @@ def _check_args(args) -> None:
 
 def write_video(renderer, path: str, fps: float, codec: str = "auto", progress: bool = True):
     """Encode every frame of `renderer` to `path`; returns the VideoWriter (closed)."""
-    from tirelay.video import open_video
+    from tirelay.render.video import open_video
 
     h, w, _ = renderer.frame_shape
     frames = range(renderer.T)
@@ -159,7 +159,7 @@ def write_video(renderer, path: str, fps: float, codec: str = "auto", progress: 
 # ----------------------------------------------------------------- commands
 def cmd_render(args) -> int:
     from tirelay.render import Renderer
-    from tirelay.video import VideoWriterError, check_codec, write_png
+    from tirelay.render.video import VideoWriterError, check_codec, write_png
 
     _check_args(args)
     out = args.out or (None if args.snapshot else DEFAULT_OUT)
@@ -193,7 +193,7 @@ def cmd_bench_render(args) -> int:
     from tirelay.tables import format_table
     from tirelay.policies import make_policy
     from tirelay.render import Renderer
-    from tirelay.video import VideoWriter, pyav_h264_available
+    from tirelay.render.video import VideoWriter, pyav_h264_available
 
     if args.frames < 2:
         raise ValueError(f"--frames must be >= 2, got {args.frames}")

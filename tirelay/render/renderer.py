@@ -23,7 +23,7 @@ and episode and only the cells whose count changed are redrawn; links are drawn 
 alpha masks and blended once per kind per frame.
 
 The parts (colours, fonts, the tile layout, drawing primitives, per-frame history) live
-in `tirelay.render_parts`.
+in `tirelay.render.parts`.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ import cv2
 import numpy as np
 
 from tirelay.config import RelayConfig
-from tirelay.render_parts import (AA, DEAD_BGR, GP_COVERED_BGR, GP_EDGE_BGR, GP_TRAIL_BGR, HEADER_BG, LEGEND,
+from tirelay.render.parts import (AA, DEAD_BGR, GP_COVERED_BGR, GP_EDGE_BGR, GP_TRAIL_BGR, HEADER_BG, LEGEND,
                                   LINK_UG_BGR, LINK_UU_BGR, NFZ_BGR, NFZ_FILL_ALPHA, ONE, PAGE_BG, SHIFT,
                                   VISIT_HIGH_BGR, VISIT_LOW_BGR, Derived, TileLayout, blend_mask, dart,
                                   dash_segments, draw_cross, fixed_point, grid_shape, put_text, stack_frames,

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 from tirelay.config import RelayConfig
-from tirelay.recorder import FRAME_KEYS
+from tirelay.render.recorder import FRAME_KEYS
 
 AA = cv2.LINE_AA
 FONT = cv2.FONT_HERSHEY_SIMPLEX

@@ -25,7 +25,7 @@ class LiveView:
     """Frames of `worlds` of `env`, drawn at `size` pixels per world with `trail_steps` of trails."""
 
     def __init__(self, env, worlds: list[int], size: int = DEFAULT_SIZE, trail_steps: int = 20) -> None:
-        from tirelay.recorder import Recorder
+        from tirelay.render.recorder import Recorder
 
         if size % 2 or not 120 <= size <= 4096:
             raise ValueError(f"render size must be an even number of pixels in [120, 4096], got {size}")
