@@ -102,8 +102,9 @@ def _load_heavy_modules() -> None:
 
     with interrupts.deferred():
         import cv2  # noqa: F401
-        import taichi  # noqa: F401
         import torch  # noqa: F401
+
+        import tirelay.kernels.runtime  # noqa: F401  (Taichi, imported quietly)
     interrupts.raise_if_requested()
 
 
