@@ -85,10 +85,9 @@ def _disarm_watchdog() -> None:
         _state.watchdog = None
 
 
-def install(label: str = "tirelay") -> None:
+def install() -> None:
     """Route SIGINT and SIGTERM through the handler above (main thread only)."""
     _state.signum = None
-    _state.label = label
     for s in SIGNALS:
         signal.signal(s, _handler)
 
@@ -103,7 +102,7 @@ def installed() -> bool:
 
 
 @contextmanager
-def handling(label: str = "tirelay"):
+def handling():
     """The handler (and a clear request state) for the body, unless this is not the main
     thread, where signals cannot be handled; the previous handlers come back after. A
     nested call inside a body that already handles changes nothing."""
@@ -113,7 +112,7 @@ def handling(label: str = "tirelay"):
         yield
         return
     previous = {s: signal.getsignal(s) for s in SIGNALS}
-    install(label)
+    install()
     try:
         yield
     finally:

@@ -9,7 +9,7 @@ learners' entity encoders (`tirelay.train.networks.features`) all read the same 
 `tests/test_train_features.py` checks this file against the env.
 
 Also defined once here: the free-space path-loss constant and the per-world episode
-accumulators (their slots in the kernels' `acc` region and the reference's totals).
+accumulators (their slots in the kernels' `acc` region).
 """
 
 from __future__ import annotations

@@ -96,11 +96,17 @@ def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConf
         try:
             return _train(run_dir, env_cfg, tc, resume, resume_changes, env_changes, progress, stop_after)
         except interrupts.Interrupted as e:
-            if not e.message:
-                e.where = "before its first checkpoint"
-                e.message = (f"interrupted before the first checkpoint of {run_dir}; start it again with: "
-                             f"tirelay train --out {run_dir} --resume" if (run_dir / "config.toml").exists()
-                             else "interrupted before the run folder was written; run the same command again")
+            if not e.message:  # stopped before this call's first iteration finished
+                if (run_dir / CHECKPOINT_NAME).exists():
+                    e.where = "before its first iteration"
+                    e.message = (f"interrupted before the first iteration; {run_dir} keeps its last checkpoint; "
+                                 f"continue with: tirelay train --out {run_dir} --resume")
+                elif (run_dir / "config.toml").exists():
+                    e.where = "before its first checkpoint"
+                    e.message = (f"interrupted before the first checkpoint of {run_dir}; start it again with: "
+                                 f"tirelay train --out {run_dir} --resume")
+                else:
+                    e.message = "interrupted before the run folder was written; run the same command again"
             raise
 
 
@@ -153,36 +159,34 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
     done_here = 0
     saved_at = None  # iteration of the last checkpoint written by this call
     last_return = math.nan
-    try:
-        with interrupts.deferred():  # a signal stops the loop at the next iteration boundary
-            while learner.env_steps < tc.steps and not interrupts.requested():
-                t0 = time.perf_counter()
-                m = learner.iterate()
-                dt = time.perf_counter() - t0
-                wall += dt
-                sps = tc.seeds * tc.iteration_steps / dt
-                if tc.eval_every and (learner.iteration % tc.eval_every == 0 or learner.env_steps >= tc.steps):
-                    t1 = time.perf_counter()
-                    m.update(curve(learner))
-                    wall += time.perf_counter() - t1
-                metrics = {k: [float(x) for x in v.tolist()] for k, v in m.items()}
-                log.write(learner.iteration, seeds, learner.env_steps, wall, sps, metrics)
-                finished = [r for r in metrics["return_mean"] if not math.isnan(r)]
-                if finished:
-                    last_return = sum(finished) / len(finished)
-                bar.update(min(learner.env_steps, tc.steps) - bar.n)
-                bar.set_postfix(sps=f"{sps:,.0f}", ret=f"{last_return:.1f}", eps=f"{metrics['eps'][0]:.3f}")
-                if learner.iteration % tc.checkpoint_every == 0:
-                    save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
-                    saved_at = learner.iteration
-                done_here += 1
-                if stop_after is not None and done_here >= stop_after:
-                    return learner
-            bar.close()
-            if saved_at != learner.iteration:  # the final one, unless the last iteration just wrote it
+    try:  # signals are deferred (train()): the loop stops at the next iteration boundary
+        while learner.env_steps < tc.steps and not interrupts.requested():
+            t0 = time.perf_counter()
+            m = learner.iterate()
+            dt = time.perf_counter() - t0
+            wall += dt
+            sps = tc.seeds * tc.iteration_steps / dt
+            if tc.eval_every and (learner.iteration % tc.eval_every == 0 or learner.env_steps >= tc.steps):
+                t1 = time.perf_counter()
+                m.update(curve(learner))
+                wall += time.perf_counter() - t1
+            metrics = {k: [float(x) for x in v.tolist()] for k, v in m.items()}
+            log.write(learner.iteration, seeds, learner.env_steps, wall, sps, metrics)
+            finished = [r for r in metrics["return_mean"] if not math.isnan(r)]
+            if finished:
+                last_return = sum(finished) / len(finished)
+            bar.update(min(learner.env_steps, tc.steps) - bar.n)
+            bar.set_postfix(sps=f"{sps:,.0f}", ret=f"{last_return:.1f}", eps=f"{metrics['eps'][0]:.3f}")
+            if learner.iteration % tc.checkpoint_every == 0:
                 save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
-            png = plot_learning_curve(run_dir, title=f"{tc.algo} ({tc.seeds} seed{'s' if tc.seeds > 1 else ''})")
-            log.image("learning_curve", png, learner.env_steps)
+                saved_at = learner.iteration
+            done_here += 1
+            if stop_after is not None and done_here >= stop_after:
+                return learner
+        if saved_at != learner.iteration:  # the final one, unless the last iteration just wrote it
+            save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
+        png = plot_learning_curve(run_dir, title=f"{tc.algo} ({tc.seeds} seed{'s' if tc.seeds > 1 else ''})")
+        log.image("learning_curve", png, learner.env_steps)
     finally:
         bar.close()
         log.close()

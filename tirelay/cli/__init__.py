@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from tirelay.cli import options, render, sweep, train, world
+from tirelay.cli import render, sweep, train, world
 
 EPILOG = """\
 examples:
@@ -123,4 +123,4 @@ def _one_line(e: BaseException) -> str:
     return text
 
 
-__all__ = ["build_parser", "main", "options"]
+__all__ = ["build_parser", "main"]

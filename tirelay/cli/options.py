@@ -30,7 +30,10 @@ def positive_count(text: str) -> int:
     return n
 
 
-def add_config_args(p: argparse.ArgumentParser, what: str = "RelayConfig fields, at top level or under [env]") -> None:
+ENV_FILE = "RelayConfig fields, at top level or under [env]"  # what a --config file holds by default
+
+
+def add_config_args(p: argparse.ArgumentParser, what: str = ENV_FILE) -> None:
     p.add_argument("--config", metavar="FILE.toml", help=f"start from this TOML file ({what})")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config field (repeatable; TOML values), e.g. --set n_uavs=5 "
@@ -73,7 +76,7 @@ def split_overrides(assignments: list[str], train_ok: bool = False) -> tuple[lis
 
 
 def finish_command(p: argparse.ArgumentParser, func, seed: str | None = None, json: bool = True,
-                   config_what: str = "RelayConfig fields, at top level or under [env]") -> None:
+                   config_what: str = ENV_FILE) -> None:
     """The options a command that runs worlds ends with: --seed (`seed` says what it seeds),
     --config/--set, --json; then its function (it loads torch and Taichi)."""
     if seed:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from dataclasses import fields
 
-from tirelay.cli.options import add_config_args, count, finish_command, load_run_config, positive_count, write_json
+from tirelay.cli.options import (add_config_args, count, finish_command, load_run_config, positive_count,
+                                  split_overrides, write_json)
 from tirelay.config import field_docs
 from tirelay.train.config import (ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, PRESETS, PRETRAINS,
                                   TrainConfig)
@@ -29,6 +30,7 @@ learning_curve.png and says how to continue (exit 130 / 143); a second Ctrl-C ex
 once. --resume on a folder stopped before its first checkpoint starts that run again from
 the beginning, with its saved config.toml.
 """
+
 
 def threads_arg(text: str) -> int:
     """--threads N, or auto (-1)."""
@@ -112,7 +114,8 @@ def register(sub, bench_sub) -> None:
     b.add_argument("--worlds", type=positive_count, default=None,
                    help="worlds per replica (default: the preset's)")
     b.add_argument("--threads", type=threads_arg, default=1,
-                   help="torch intra-op threads, or auto (2 on an idle machine, else 1) (default 1; 0 = torch's default)")
+                   help="torch intra-op threads, or auto: 2 on an idle machine, else 1 (default 1; 0 = torch's "
+                        "default)")
     b.add_argument("--no-roofline", dest="roofline", action="store_false",
                    help="skip the FLOP count and the batched-GEMM roofline (a few seconds per measurement)")
     finish_command(b, _cmd_bench_train)
@@ -120,8 +123,6 @@ def register(sub, bench_sub) -> None:
 
 def _cmd_train(args, names: set[str]) -> int:
     from tirelay.train.runner import train
-
-    from tirelay.cli.options import split_overrides
 
     explicit = {k: v for k, v in vars(args).items() if k in names}
     if args.resume:

@@ -8,7 +8,7 @@ Sweep folder layout:
     RUN/result.json     written atomically last: the run is finished exactly when it exists
 
 A worker (`tirelay sweep-run SWEEP_DIR RUN`) calls the trainer (`runner.train`, resuming
-when a checkpoint exists), evaluates the final policy and writes result.json. Workers are
+by the trainer's rule when the run folder exists), evaluates the final policy and writes result.json. Workers are
 subprocesses (locally, or inside Ray tasks) in their own process group, that die with their
 parent (PR_SET_PDEATHSIG), and each holds its run's lock, so a killed sweep leaves no orphan
 writing into a run and a rerun can never train one run twice at once. Ctrl-C or SIGTERM to
@@ -22,7 +22,6 @@ import ctypes
 import fcntl
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -38,9 +37,6 @@ from tirelay.train.experiments.sweep import RunPlan, SweepError, SweepPlan
 PLAN_NAME = "sweep.json"
 RESULT_NAME = "result.json"
 RESULT_FORMAT = "tirelay-sweep-result"
-# Files `tirelay train` writes before its first checkpoint: a folder holding only these
-# has no progress to keep and is cleared before a fresh start.
-TRAINER_FILES = {"config.toml", "metrics.csv", "learning_curve.png", "tensorboard"}
 # Cost model for the estimates of `tirelay sweep` (docs/sweeps.md, "Costs"), measured on the
 # 2-core development machine while other engineers' training jobs shared it: world-steps/s
 # of one training worker over all its replicas with 3 UAVs, for the on-policy learners
@@ -167,12 +163,13 @@ def worker(sweep_dir: str | Path, name: str) -> int:
         check_run_folder(sweep_dir, run)
         t0 = time.time()
         try:
-            if (run_dir / "checkpoint.pt").exists():
-                print(f"run {name}: resuming from {run_dir / 'checkpoint.pt'}", flush=True)
+            if (run_dir / "config.toml").exists():  # the trainer's resume rule
+                ckpt = run_dir / "checkpoint.pt"
+                print(f"run {name}: " + (f"resuming from {ckpt}" if ckpt.exists() else
+                                         f"no checkpoint yet; starting again from {run_dir / 'config.toml'}"),
+                      flush=True)
                 learner = train(run_dir, resume=True, progress=False)
             else:
-                if run_dir.exists():
-                    _clear_unstarted(run_dir)
                 plan_file = sweep_dir / "plans" / f"{name}.toml"
                 print(f"run {name}: training {plan_file} in {run_dir}", flush=True)
                 env, table = read_run_config(plan_file)
@@ -194,15 +191,6 @@ def worker(sweep_dir: str | Path, name: str) -> int:
         print(f"run {name}: finished; evaluated return {r['mean']:.2f} ± {r['ci95']:.2f} (95% CI over "
               f"{r['n']} seeds)", flush=True)
         return 0
-
-
-def _clear_unstarted(run_dir: Path) -> None:
-    """Remove a run folder that never reached its first checkpoint (nothing to resume)."""
-    extra = [p.name for p in run_dir.iterdir() if p.name not in TRAINER_FILES and not p.name.startswith(".")]
-    if extra:
-        raise SweepError(f"{run_dir} has no checkpoint to resume but holds {sorted(extra)}, which the trainer "
-                         "did not write; move them away and rerun")
-    shutil.rmtree(run_dir)
 
 
 # ------------------------------------------------------------------ launching workers
