@@ -15,13 +15,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tirelay.config import NFZ_MODES, RelayConfig
+from tirelay.config import A2G_FIELDS, ALTITUDE_MODES, CHANNELS, NFZ_MODES, RelayConfig
 from tirelay.spec import FSPL_KM_GHZ_DB, N_ACC, N_TERMS, obs_segments, state_segments
 
 # ---- int parameter slots -------------------------------------------------
 _IP_NAMES = [
     "N", "M", "K", "C", "D", "DS", "OBS_NFZ", "MODE", "MAX_STEPS", "SPAWN_TRIES",
-    "K_LO", "K_HI",
+    "K_LO", "K_HI", "A", "CHANNEL", "ALT_MODE",
 ]
 # float parameter slots (order = RelayConfig field names)
 FP_FIELDS = [
@@ -30,15 +30,18 @@ FP_FIELDS = [
     "sigma_aa_db", "g_ant_db", "rssi_th_dbm", "rssi_scale_db", "link_threshold", "battery_mah",
     "e_hover_mah", "k_move_mah_per_m", "k_comm_mah_per_w", "d_safe_ag_m", "d_max_ag_m",
     "hover_eps", "d_safe_uu_m", "d_max_uu_m", "w_dist", "w_comm", "w_explore", "w_energy",
-    "w_nfz", "w_hover", "w_uav",
+    "w_nfz", "w_hover", "w_uav", "alt_min_m", "alt_max_m", "climb_max_m", "k_climb_mah_per_m",
 ]
-FP = {name: i for i, name in enumerate(FP_FIELDS + ["fspl_const_db"])}
+# derived: the FSPL constant, then the air-to-ground channel's values (set or from the preset)
+FP_DERIVED = ["fspl_const_db", *A2G_FIELDS]
+FP = {name: i for i, name in enumerate(FP_FIELDS + FP_DERIVED)}
 
 
 # (buffer, name, per-world shape as a function of dims)
 _REGIONS = [
     # float32 state
     ("fs", "uav_pos", lambda d: (d["N"], 2)),
+    ("fs", "uav_alt", lambda d: (d["N"],)),
     ("fs", "battery_mah", lambda d: (d["N"],)),
     ("fs", "power_dbm", lambda d: (d["N"],)),
     ("fs", "gp_pos", lambda d: (d["M"], 2)),
@@ -74,6 +77,7 @@ _REGIONS = [
     ("fo", "coverage", lambda d: ()),
     ("fo", "connectivity", lambda d: ()),
     ("fo", "energy_mah", lambda d: ()),
+    ("fo", "p_los", lambda d: ()),
     ("fo", "power_out", lambda d: (d["N"],)),
     ("fo", "p_ug", lambda d: (d["N"], d["M"])),
     ("fo", "p_uu", lambda d: (d["N"], d["N"])),
@@ -93,6 +97,7 @@ _REGIONS = [
     ("bo", "done", lambda d: ()),
     ("bo", "link_ug", lambda d: (d["N"], d["M"])),
     ("bo", "link_uu", lambda d: (d["N"], d["N"])),
+    ("bo", "los_ug", lambda d: (d["N"], d["M"])),
     ("bo", "covered", lambda d: (d["M"],)),
 ]
 REGION_NAMES = [r[1] for r in _REGIONS]
@@ -139,8 +144,8 @@ class Layout:
         lo, hi = c.nfz_range
         vals = {**self.dims, "OBS_NFZ": c.obs_nfz, "MODE": NFZ_MODES.index(c.nfz_mode),
                 "MAX_STEPS": c.max_steps, "SPAWN_TRIES": c.spawn_tries,
-                "K_LO": lo, "K_HI": hi,
-                "W": self.num_worlds}
+                "K_LO": lo, "K_HI": hi, "A": c.act_dim, "CHANNEL": CHANNELS.index(c.channel),
+                "ALT_MODE": ALTITUDE_MODES.index(c.altitude_mode), "W": self.num_worlds}
         for name in REGION_NAMES:
             vals[f"OFF_{name.upper()}"] = self.regions[name][1]
         for name, seg in obs_segments(c).items():
@@ -151,5 +156,6 @@ class Layout:
 
     def float_params(self) -> np.ndarray:
         c = self.config
-        derived = [20.0 * math.log10(c.freq_ghz) + FSPL_KM_GHZ_DB]  # fspl_const_db
+        a2g = c.a2g
+        derived = [20.0 * math.log10(c.freq_ghz) + FSPL_KM_GHZ_DB] + [a2g[n] for n in A2G_FIELDS]
         return np.array([float(getattr(c, n)) for n in FP_FIELDS] + derived, dtype=np.float64)

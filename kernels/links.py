@@ -6,16 +6,22 @@ Taichi twins of `link_probs_ug`, `link_probs_uu` and `relay_connectivity` in
 
 from tirelay import rng as R
 from tirelay.kernels.layout import FP
-from tirelay.kernels.physics import fspl_rayleigh_db, link_prob, shadowing_db
-from tirelay.kernels.regions import INF, I_M, I_N, O, f32, u8
+from tirelay.kernels.physics import DEG_PER_RAD, fspl_db, fspl_rayleigh_db, link_prob, los_probability, shadowing_db
+from tirelay.kernels.regions import ALT_ACTION, CHANNEL_A2G, INF, I_ALT_MODE, I_CHANNEL, I_M, I_N, O, f32, u8
+from tirelay.kernels.rng import draw_bits, normal, uniform
 from tirelay.kernels.runtime import ti
 
 
 @ti.func
 def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template()):
-    """UAV-GP links. Returns (r_dist, r_comm, coverage, active UAVs)."""
+    """UAV-GP links (and the step's mean P_LoS). Returns (r_dist, r_comm, coverage)."""
     N, M = ip[I_N], ip[I_M]
     area, alt = fp[FP["area_m"]], fp[FP["uav_altitude_m"]]
+    a2g, alt_ctl = ip[I_CHANNEL] == CHANNEL_A2G, ip[I_ALT_MODE] == ALT_ACTION
+    los_a, los_b = fp[FP["los_a"]], fp[FP["los_b"]]
+    eta_los, eta_nlos = fp[FP["eta_los_db"]], fp[FP["eta_nlos_db"]]
+    sigma_los, sigma_nlos = fp[FP["sigma_los_db"]], fp[FP["sigma_nlos_db"]]
+    o_alt = ip[O["uav_alt"]] + w * N
     fspl_c, sigma, g_ant = fp[FP["fspl_const_db"]], fp[FP["sigma_ag_db"]], fp[FP["g_ant_db"]]
     th, sc, thr = fp[FP["rssi_th_dbm"]], fp[FP["rssi_scale_db"]], fp[FP["link_threshold"]]
     o_pos, o_gp = ip[O["uav_pos"]] + w * N * 2, ip[O["gp_pos"]] + w * M * 2
@@ -23,7 +29,7 @@ def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.templ
     n_active = 0
     for i in range(N):
         n_active += is_[o_act + i]
-    dist_sum, comm_sum, n_covered = 0.0, 0.0, 0
+    dist_sum, comm_sum, n_covered, p_los_sum = 0.0, 0.0, 0, 0.0
     for j in range(M):
         gx, gy = fs[o_gp + 2 * j], fs[o_gp + 2 * j + 1]
         best_p, min_h = 0.0, INF
@@ -31,14 +37,31 @@ def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.templ
         for i in range(N):
             p = 0.0
             est = 0
+            los = 0
             if is_[o_act + i] == 1:
+                alt_i = alt
+                if alt_ctl:
+                    alt_i = ti.cast(fs[o_alt + i], ti.f64)
                 dx = ti.cast(fs[o_pos + 2 * i], ti.f64) - gx
                 dy = ti.cast(fs[o_pos + 2 * i + 1], ti.f64) - gy
                 h = ti.sqrt(dx * dx + dy * dy) * area
-                d2 = ti.max(h * h + alt * alt, 1.0)
+                d2 = ti.max(h * h + alt_i * alt_i, 1.0)
                 item = i * M + j
-                loss = (fspl_rayleigh_db(d2, fspl_c, key, R.S_FADE_AG, item)
-                        + shadowing_db(key, R.S_SHADOW_AG, item, sigma))
+                loss = 0.0
+                if a2g:  # MODEL §13: LoS drawn per link; LoS links have no Rayleigh fading
+                    p_los = los_probability(DEG_PER_RAD * ti.atan2(alt_i, ti.max(h, 1.0)), los_a, los_b)
+                    p_los_sum += p_los
+                    z = normal(draw_bits(key, R.S_SHADOW_AG, item))
+                    if uniform(draw_bits(key, R.S_LOS_AG, item)) < p_los:
+                        los = 1
+                        loss = fspl_db(d2, fspl_c) + eta_los + sigma_los * z
+                    else:
+                        loss = fspl_rayleigh_db(d2, fspl_c, key, R.S_FADE_AG, item) + eta_nlos + sigma_nlos * z
+                else:
+                    los = 1
+                    p_los_sum += 1.0
+                    loss = (fspl_rayleigh_db(d2, fspl_c, key, R.S_FADE_AG, item)
+                            + shadowing_db(key, R.S_SHADOW_AG, item, sigma))
                 rssi = fs[ip[O["power_dbm"]] + w * N + i] + g_ant - loss
                 p = link_prob(rssi, th, sc)
                 if p >= thr:
@@ -48,15 +71,18 @@ def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.templ
                 min_h = ti.min(min_h, h)
             fo[ip[O["p_ug"]] + (w * N + i) * M + j] = f32(p)
             bo[ip[O["link_ug"]] + (w * N + i) * M + j] = u8(est)
+            bo[ip[O["los_ug"]] + (w * N + i) * M + j] = u8(los)
         bo[ip[O["covered"]] + w * M + j] = u8(covered)
         n_covered += covered
         dist_sum += min_h
         comm_sum += best_p
-    r_dist, r_comm = 0.0, 0.0
+    r_dist, r_comm, mean_p_los = 0.0, 0.0, 0.0
     if n_active > 0:
         d_safe, d_max = fp[FP["d_safe_ag_m"]], fp[FP["d_max_ag_m"]]
         r_dist = ti.min(ti.max((d_max - dist_sum / M) / (d_max - d_safe), 0.0), 1.0)
         r_comm = comm_sum / M
+        mean_p_los = p_los_sum / (n_active * M)
+    fo[ip[O["p_los"]] + w] = f32(mean_p_los)
     return r_dist, r_comm, ti.cast(n_covered, ti.f64) / M
 
 
@@ -68,6 +94,7 @@ def air_air_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.template
     th, sc, thr = fp[FP["rssi_th_dbm"]], fp[FP["rssi_scale_db"]], fp[FP["link_threshold"]]
     d_safe, d_max = fp[FP["d_safe_uu_m"]], fp[FP["d_max_uu_m"]]
     o_pos, o_act, o_pow = ip[O["uav_pos"]] + w * N * 2, ip[O["scratch_active"]] + w * N, ip[O["power_dbm"]] + w * N
+    alt_ctl, o_alt = ip[I_ALT_MODE] == ALT_ACTION, ip[O["uav_alt"]] + w * N
     o_p, o_l = ip[O["p_uu"]] + w * N * N, ip[O["link_uu"]] + w * N * N
     for a in range(N * N):
         fo[o_p + a] = f32(0.0)
@@ -80,6 +107,9 @@ def air_air_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.template
                 dx = ti.cast(fs[o_pos + 2 * i], ti.f64) - fs[o_pos + 2 * j]
                 dy = ti.cast(fs[o_pos + 2 * i + 1], ti.f64) - fs[o_pos + 2 * j + 1]
                 h = ti.sqrt(dx * dx + dy * dy) * area
+                if alt_ctl:  # 3-D distance (MODEL §13)
+                    dz = ti.cast(fs[o_alt + i], ti.f64) - fs[o_alt + j]
+                    h = ti.sqrt(h * h + dz * dz)
                 d = ti.max(h, 1.0)
                 ij, ji = i * N + j, j * N + i
                 rssi_ij = fs[o_pow + i] + g_ant - (

@@ -4,6 +4,7 @@ from tirelay.kernels.rng import draw_bits, exp1, normal
 from tirelay.kernels.runtime import ti
 
 LN10 = 2.302585092994046
+DEG_PER_RAD = 57.29577951308232  # 180 / pi
 
 
 @ti.func
@@ -32,3 +33,15 @@ def shadowing_db(key, stream, item, sigma_db) -> ti.f64:
 @ti.func
 def link_prob(rssi_dbm, rssi_th_dbm, rssi_scale_db) -> ti.f64:
     return 1.0 / (1.0 + ti.exp(-(rssi_dbm - rssi_th_dbm) / rssi_scale_db))
+
+
+@ti.func
+def fspl_db(d2_m2, fspl_const_db) -> ti.f64:
+    """Free-space path loss alone (a LoS air-ground link has no Rayleigh fading), from d^2 in m^2."""
+    return 10.0 * log10(d2_m2 / 1.0e6) + fspl_const_db
+
+
+@ti.func
+def los_probability(theta_deg, a, b) -> ti.f64:
+    """Al-Hourani's P_LoS = 1 / (1 + a exp(-b (theta - a))), theta the elevation in degrees (MODEL §13)."""
+    return 1.0 / (1.0 + a * ti.exp(-b * (theta_deg - a)))

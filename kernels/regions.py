@@ -15,6 +15,9 @@ INF = 1e300
 I_N, I_M, I_K, I_C, I_D, I_DS = IP["N"], IP["M"], IP["K"], IP["C"], IP["D"], IP["DS"]
 I_OBS_NFZ, I_MODE, I_MAX_STEPS, I_TRIES = IP["OBS_NFZ"], IP["MODE"], IP["MAX_STEPS"], IP["SPAWN_TRIES"]
 I_K_LO, I_K_HI = IP["K_LO"], IP["K_HI"]
+I_A, I_CHANNEL, I_ALT_MODE = IP["A"], IP["CHANNEL"], IP["ALT_MODE"]
+CHANNEL_A2G = 1  # CHANNELS.index("a2g")
+ALT_ACTION = 1  # ALTITUDE_MODES.index("action")
 O = {name[4:].lower(): idx for name, idx in IP.items() if name.startswith("OFF_")}
 # slots holding where each observation (OBS_AT) and state (STATE_AT) segment starts (tirelay.spec)
 OBS_AT = {name[7:].lower(): idx for name, idx in IP.items() if name.startswith("OBS_AT_")}

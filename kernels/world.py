@@ -9,9 +9,9 @@ serves every config.
 from tirelay import rng as R
 from tirelay.kernels.layout import FP, IP
 from tirelay.kernels.links import air_air_links, air_ground_links, relay_connectivity
-from tirelay.kernels.regions import (I_C, I_D, I_DS, I_K, I_K_HI, I_K_LO, I_M, I_MAX_STEPS, I_MODE, I_N,
-                                     I_OBS_NFZ, I_TRIES, INF, MODE_BLOCK, MODE_DESTROY, OBS_AT, STATE_AT, O, f32,
-                                     u8)
+from tirelay.kernels.regions import (ALT_ACTION, I_ALT_MODE, I_C, I_D, I_DS, I_K, I_K_HI, I_K_LO, I_M,
+                                     I_MAX_STEPS, I_MODE, I_N, I_OBS_NFZ, I_TRIES, INF, MODE_BLOCK, MODE_DESTROY,
+                                     OBS_AT, STATE_AT, O, f32, u8)
 from tirelay.kernels.rng import TWO_PI, draw_bits, uniform, world_key
 from tirelay.kernels.runtime import ti
 from tirelay.spec import (ACC_CONNECTIVITY, ACC_COVERAGE, ACC_ENERGY, ACC_NFZ, ACC_RETURN, ACC_TERMS, N_ACC,
@@ -67,6 +67,7 @@ def reset_world(w, fs: ti.template(), is_: ti.template(), bo: ti.template(), fp:
         o = ip[O["uav_pos"]] + (w * N + i) * 2
         fs[o] = x
         fs[o + 1] = y
+        fs[ip[O["uav_alt"]] + w * N + i] = f32(fp[FP["uav_altitude_m"]])
         fs[ip[O["battery_mah"]] + w * N + i] = f32(fp[FP["battery_mah"]])
         fs[ip[O["power_dbm"]] + w * N + i] = f32(fp[FP["power_min_dbm"]])
         bo[ip[O["alive"]] + w * N + i] = u8(1)
@@ -98,6 +99,8 @@ def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.temp
     o_alive, o_cov = ip[O["alive"]] + w * N, ip[O["covered"]] + w * M
     o_taken = ip[O["scratch_taken"]] + w * K
     n_slots = ip[I_OBS_NFZ]
+    alt_ctl, o_alt = ip[I_ALT_MODE] == ALT_ACTION, ip[O["uav_alt"]] + w * N
+    alt_lo, alt_span = fp[FP["alt_min_m"]], fp[FP["alt_max_m"]] - fp[FP["alt_min_m"]]
     for i in range(N):
         ob = ip[O["obs"]] + (w * N + i) * D
         if bo[o_alive + i] == 0:
@@ -110,6 +113,8 @@ def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.temp
             fo[ob + ip[OBS_AT["own_battery"]]] = f32(fs[ip[O["battery_mah"]] + w * N + i] / cap)
             fo[ob + ip[OBS_AT["own_power"]]] = f32((fs[ip[O["power_dbm"]] + w * N + i] - p_lo) / (p_hi - p_lo))
             fo[ob + ip[OBS_AT["time"]]] = t_frac
+            if alt_ctl:
+                fo[ob + ip[OBS_AT["own_alt"]]] = f32((ti.cast(fs[o_alt + i], ti.f64) - alt_lo) / alt_span)
             o_rel, o_seen = ob + ip[OBS_AT["gp_rel"]], ob + ip[OBS_AT["gp_covered"]]
             for j in range(M):
                 fo[o_rel + 2 * j] = fs[o_gp + 2 * j] - x
@@ -122,6 +127,9 @@ def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.temp
                     fo[o_rel + 2 * slot] = fs[o_pos + 2 * k] - x
                     fo[o_rel + 2 * slot + 1] = fs[o_pos + 2 * k + 1] - y
                     fo[o_flag + slot] = f32(bo[o_alive + k])
+                    if alt_ctl:
+                        dz = ti.cast(fs[o_alt + k], ti.f64) - fs[o_alt + i]
+                        fo[ob + ip[OBS_AT["uav_rel_alt"]] + slot] = f32(dz / alt_span)
                     slot += 1
             base = ob + ip[OBS_AT["nfz"]]
             for k in range(n_zones):
@@ -149,6 +157,9 @@ def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.temp
     so = ip[O["state"]] + w * DS
     for a in range(2 * N):
         fo[so + ip[STATE_AT["uav_pos"]] + a] = fs[o_pos + a]
+    if alt_ctl:
+        for i in range(N):
+            fo[so + ip[STATE_AT["uav_alt"]] + i] = f32((ti.cast(fs[o_alt + i], ti.f64) - alt_lo) / alt_span)
     for a in range(2 * M):
         fo[so + ip[STATE_AT["gp_pos"]] + a] = fs[o_gp + a]
     for a in range(3 * K):
@@ -170,6 +181,8 @@ def move_uavs(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo: 
     mode = ip[I_MODE]
     mm, scale = fp[FP["move_max"]], fp[FP["uav_speed_scale"]]
     p_lo, p_hi, area = fp[FP["power_min_dbm"]], fp[FP["power_max_dbm"]], fp[FP["area_m"]]
+    alt_ctl = ip[I_ALT_MODE] == ALT_ACTION
+    climb, alt_lo, alt_hi = fp[FP["climb_max_m"]], fp[FP["alt_min_m"]], fp[FP["alt_max_m"]]
     n_alive0, n_inside, n_hover = 0, 0, 0
     energy = 0.0
     for i in range(N):
@@ -184,13 +197,23 @@ def move_uavs(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo: 
             px, py = fs[o], fs[o + 1]
             qx = f32(ti.min(ti.max(px + scale * ax, 0.0), 1.0))
             qy = f32(ti.min(ti.max(py + scale * ay, 0.0), 1.0))
+            o_alt = ip[O["uav_alt"]] + wi
+            h_old = fs[o_alt]
+            h_new = h_old
+            if alt_ctl:  # the climb goes with the move (MODEL §13)
+                az = ti.min(ti.max(ti.cast(act[w, i, 3], ti.f64), -1.0), 1.0)
+                h_new = f32(ti.min(ti.max(h_old + climb * az, alt_lo), alt_hi))
             if mode == MODE_BLOCK and nfz_inside(fs, ip, w, n_zones, qx, qy) == 1:
                 qx, qy = px, py
+                h_new = h_old
             dx = ti.cast(qx, ti.f64) - px
             dy = ti.cast(qy, ti.f64) - py
             moved = ti.sqrt(dx * dx + dy * dy)
+            climbed = ti.max(ti.cast(h_new, ti.f64) - h_old, 0.0)
             e = (fp[FP["e_hover_mah"]] + fp[FP["k_move_mah_per_m"]] * (moved * area)
+                 + fp[FP["k_climb_mah_per_m"]] * climbed
                  + fp[FP["k_comm_mah_per_w"]] * (10.0 ** (ti.cast(power, ti.f64) / 10.0) / 1000.0))
+            fs[o_alt] = h_new
             energy += e
             ob = ip[O["battery_mah"]] + wi
             fs[ob] = f32(ti.max(ti.cast(fs[ob], ti.f64) - e, 0.0))
@@ -381,7 +404,7 @@ def count_non_finite(act: ti.types.ndarray(), flag: ti.types.ndarray()):
     ti.loop_config(serialize=True)
     for w in range(act.shape[0]):
         for i in range(act.shape[1]):
-            for k in range(3):
+            for k in range(act.shape[2]):
                 v = act[w, i, k]
                 if not (ti.abs(v) <= 3.0e38):  # false for NaN and +-inf
                     flag[0] += 1

@@ -12,7 +12,7 @@ from tirelay.env import RelayEnv
 from tirelay.reference import ReferenceEnv
 from tirelay.types import FINAL_KEYS
 
-STATE_VIEWS = ("uav_pos", "battery_mah", "alive", "power_dbm", "gp_pos", "gp_vel", "gp_speed",
+STATE_VIEWS = ("uav_pos", "uav_alt", "battery_mah", "alive", "power_dbm", "gp_pos", "gp_vel", "gp_speed",
                "nfz", "nfz_count", "explore", "t", "episode")
 
 
@@ -28,10 +28,13 @@ def assert_same(name, got, want, rows=None):
 
 def random_actions(gen, W, N, cfg):
     """Actions a bit beyond the box, so clipping is exercised too."""
-    a = torch.rand((W, N, 3), generator=gen)
+    a = torch.rand((W, N, cfg.act_dim), generator=gen)
     m = cfg.move_max * 1.3
     lo, hi = cfg.power_min_dbm - 5, cfg.power_max_dbm + 5
-    return torch.stack([a[..., 0] * 2 * m - m, a[..., 1] * 2 * m - m, lo + a[..., 2] * (hi - lo)], dim=2)
+    parts = [a[..., 0] * 2 * m - m, a[..., 1] * 2 * m - m, lo + a[..., 2] * (hi - lo)]
+    if cfg.altitude_control:
+        parts.append(a[..., 3] * 2.6 - 1.3)  # a_z beyond [-1, 1] too
+    return torch.stack(parts, dim=2)
 
 
 def lockstep(cfg: RelayConfig, worlds: int, steps: int, seed: int = 0, action_seed: int = 1):
@@ -89,6 +92,21 @@ def test_batteries_running_out_mid_episode_match():
     assert lockstep(cfg, worlds=6, steps=60, seed=7) >= 6
 
 
+@pytest.mark.parametrize("environment, nfz_mode", [("suburban", "penalty"), ("urban", "block"),
+                                                   ("dense_urban", "destroy"), ("highrise", "penalty")])
+@pytest.mark.parametrize("altitude_mode", ["fixed", "action"])
+def test_each_a2g_preset_and_altitude_mode_matches_for_whole_episodes(environment, nfz_mode, altitude_mode):
+    # MODEL §13; big zones so block and destroy act, a low ceiling so climbs hit the bounds
+    cfg = RelayConfig(channel="a2g", environment=environment, altitude_mode=altitude_mode, nfz_mode=nfz_mode,
+                      n_nfz=6, nfz_r_min=0.08, nfz_r_max=0.2, alt_max_m=260.0, max_steps=25)
+    assert lockstep(cfg, worlds=5, steps=55, seed=21) >= 10
+
+
+def test_altitude_control_on_the_free_space_channel_matches():
+    cfg = RelayConfig(altitude_mode="action", climb_max_m=80.0, alt_min_m=10.0, n_uavs=4, max_steps=30)
+    lockstep(cfg, worlds=5, steps=40, seed=22)
+
+
 @pytest.mark.parametrize("case", range(6))
 def test_random_configs_match(case):
     r = random.Random(1000 + case)
@@ -100,6 +118,10 @@ def test_random_configs_match(case):
         gp_max_speed=r.uniform(0, 0.05), gp_turn_prob=r.uniform(0, 1), uav_speed_scale=r.uniform(0.1, 2.0),
         sigma_ag_db=r.uniform(0, 10), rssi_th_dbm=r.uniform(-90, -60), power_min_dbm=r.uniform(-10, 10),
         nfz_r_min=0.03, nfz_r_max=r.uniform(0.03, 0.3), w_explore=r.uniform(0, 2), w_uav=r.uniform(0, 2),
+        channel=r.choice(["fspl", "a2g"]), environment=r.choice(["suburban", "urban", "dense_urban", "highrise"]),
+        altitude_mode=r.choice(["fixed", "action"]), los_b=r.uniform(0.05, 0.5), eta_nlos_db=r.uniform(10, 40),
+        alt_min_m=r.uniform(0, 100), alt_max_m=r.uniform(160, 800), climb_max_m=r.uniform(5, 100),
+        k_climb_mah_per_m=r.uniform(0, 0.1),
     )
     lockstep(cfg, worlds=5, steps=40, seed=case, action_seed=case)
 

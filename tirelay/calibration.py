@@ -12,6 +12,10 @@ from tirelay.config import RelayConfig
 # the grid of `tirelay calibrate`'s link-probability table
 POWERS_DBM = (20, 30, 35, 40, 45, 50)
 DISTANCES_M = (250, 500, 1000, 2000, 3000, 5000, 8000)
+# channel="a2g": P_LoS by elevation, and the altitude trade-off at ALTITUDE_POWER_DBM
+ELEVATIONS_DEG = (5, 10, 15, 20, 30, 45, 60, 90)
+ALTITUDES_M = (50, 100, 150, 200, 300, 500)
+ALTITUDE_POWER_DBM = 40
 
 
 def evaluate_policy(config: RelayConfig, policy_name: str, worlds: int, steps: int, seed: int, progress=False):
@@ -24,20 +28,46 @@ def evaluate_policy(config: RelayConfig, policy_name: str, worlds: int, steps: i
     return run_policy(env, make_policy(policy_name, config, seed=seed), steps, progress=progress)
 
 
-def link_curve(config: RelayConfig, powers_dbm, distances_m, air_to_air=False, samples=20000, seed=0):
-    """Mean link probability over shadowing and fading, for each (power, horizontal distance)."""
-    from tirelay.reference_parts import fspl_db, link_prob
+def link_curve(config: RelayConfig, powers_dbm, distances_m, air_to_air=False, samples=20000, seed=0,
+               altitude_m: float | None = None):
+    """Mean link probability over the channel's draws (shadowing, fading and, with
+    channel="a2g", LoS/NLoS) for each (power, horizontal distance), at `altitude_m`
+    (default uav_altitude_m)."""
+    from tirelay.reference_parts import elevation_deg, fspl_db, link_prob, los_probability
 
     rng = np.random.default_rng(seed)
-    sigma = config.sigma_aa_db if air_to_air else config.sigma_ag_db
-    x = sigma * rng.standard_normal(samples)
+    alt = config.uav_altitude_m if altitude_m is None else altitude_m
+    z = rng.standard_normal(samples)
     ray = -10 * np.log10(rng.exponential(1.0, samples).clip(1e-12))
+    u = rng.random(samples)
+    a2g = config.channel == "a2g" and not air_to_air
     out = []
     for p in powers_dbm:
         row = []
         for h in distances_m:
-            d = max(h, 1.0) if air_to_air else math.sqrt(h * h + config.uav_altitude_m ** 2)
-            rssi = p + config.g_ant_db - (fspl_db(np.float64(d), config.freq_ghz) + x + ray)
+            d = max(h, 1.0) if air_to_air else math.sqrt(h * h + alt ** 2)
+            fspl = fspl_db(np.float64(d), config.freq_ghz)
+            if a2g:
+                c = config.a2g
+                los = u < los_probability(elevation_deg(np.float64(h), alt), c["los_a"], c["los_b"])
+                loss = fspl + np.where(los, c["eta_los_db"] + c["sigma_los_db"] * z,
+                                       c["eta_nlos_db"] + c["sigma_nlos_db"] * z + ray)
+            else:
+                loss = fspl + (config.sigma_aa_db if air_to_air else config.sigma_ag_db) * z + ray
+            rssi = p + config.g_ant_db - loss
             row.append(float(link_prob(rssi, config.rssi_th_dbm, config.rssi_scale_db).mean()))
         out.append(row)
+    return out
+
+
+def los_curve(config: RelayConfig, elevations_deg) -> dict[str, list[float]]:
+    """P_LoS at each elevation (degrees) for every environment preset (MODEL §13)."""
+    from tirelay.config import A2G_PRESETS
+    from tirelay.reference_parts import los_probability
+
+    theta = np.asarray(elevations_deg, dtype=np.float64)
+    out = {}
+    for name in A2G_PRESETS:
+        c = config.replace(channel="a2g", environment=name, los_a=None, los_b=None).a2g
+        out[name] = [float(v) for v in los_probability(theta, c["los_a"], c["los_b"])]
     return out

@@ -83,6 +83,18 @@ MAX_EXPLORE_CELLS = 64
 MAX_STEPS_LIMIT = 1_000_000
 
 NFZ_MODES = ("penalty", "block", "destroy")
+CHANNELS = ("fspl", "a2g")
+ALTITUDE_MODES = ("fixed", "action")
+
+# Al-Hourani et al. 2014 air-to-ground presets (MODEL §13): a, b, eta_LoS dB, eta_NLoS dB,
+# and our sigma_LoS, sigma_NLoS dB. A field left at None takes its value from `environment`.
+A2G_FIELDS = ("los_a", "los_b", "eta_los_db", "eta_nlos_db", "sigma_los_db", "sigma_nlos_db")
+A2G_PRESETS = {
+    "suburban": (4.88, 0.43, 0.1, 21.0, 2.0, 6.0),
+    "urban": (9.61, 0.16, 1.0, 20.0, 2.0, 6.0),
+    "dense_urban": (12.08, 0.11, 1.6, 23.0, 2.0, 6.0),
+    "highrise": (27.23, 0.08, 2.3, 34.0, 2.0, 6.0),
+}
 
 
 @dataclass(frozen=True)
@@ -151,6 +163,34 @@ class RelayConfig:
     link_threshold: float = 0.5
     """A link is established when its probability is at least this."""
 
+    # --- the air-to-ground channel and altitude (MODEL §13) ---
+    channel: str = "fspl"
+    """'fspl': free-space loss for every link (MODEL §5); 'a2g': Al-Hourani's elevation-dependent LoS/NLoS air-ground links."""
+    environment: str = "urban"
+    """The a2g preset that fills los_a .. sigma_nlos_db left unset: suburban, urban, dense_urban or highrise."""
+    los_a: float | None = None
+    """a of P_LoS = 1 / (1 + a exp(-b (theta - a))), theta the elevation in degrees (None: the environment's)."""
+    los_b: float | None = None
+    """b of P_LoS (None: the environment's)."""
+    eta_los_db: float | None = None
+    """Mean excess loss of a LoS air-ground link, dB (None: the environment's)."""
+    eta_nlos_db: float | None = None
+    """Mean excess loss of a NLoS air-ground link, dB (None: the environment's)."""
+    sigma_los_db: float | None = None
+    """Shadowing std of a LoS air-ground link, dB; LoS links have no Rayleigh fading (None: the environment's)."""
+    sigma_nlos_db: float | None = None
+    """Shadowing std of a NLoS air-ground link, dB; NLoS links add Rayleigh fading (None: the environment's)."""
+    altitude_mode: str = "fixed"
+    """'fixed': every UAV at uav_altitude_m; 'action': a fourth action a_z in [-1, 1] climbs or descends."""
+    alt_min_m: float = 50.0
+    """Lowest altitude with altitude_mode='action'."""
+    alt_max_m: float = 500.0
+    """Highest altitude with altitude_mode='action'."""
+    climb_max_m: float = 30.0
+    """Altitude change per step at a_z = +-1."""
+    k_climb_mah_per_m: float = 0.02
+    """Energy per metre climbed (descending costs nothing beyond hover)."""
+
     # --- energy (MODEL §6) ---
     battery_mah: float = 4000.0
     """E_cap, battery capacity."""
@@ -218,22 +258,43 @@ class RelayConfig:
         return self.nfz_range[1]
 
     @property
+    def altitude_control(self) -> bool:
+        """True when the UAVs choose their altitude (a fourth action component)."""
+        return self.altitude_mode == "action"
+
+    @property
     def obs_dim(self) -> int:
         n, m = self.n_uavs, self.n_ground
-        return 5 + 3 * m + 3 * (n - 1) + 4 * self.obs_nfz
+        alt = n if self.altitude_control else 0  # own altitude + the others' relative altitudes
+        return 5 + 3 * m + 3 * (n - 1) + 4 * self.obs_nfz + alt
 
     @property
     def state_dim(self) -> int:
         n, m, k = self.n_uavs, self.n_ground, self.k_max
-        return 2 * n + 2 * m + 3 * k + m + 2 * n + k + 1
+        alt = n if self.altitude_control else 0
+        return 2 * n + 2 * m + 3 * k + m + 2 * n + k + 1 + alt
 
     @property
-    def action_low(self) -> tuple[float, float, float]:
-        return (-self.move_max, -self.move_max, self.power_min_dbm)
+    def act_dim(self) -> int:
+        """3 (a_x, a_y, a_p), or 4 with altitude control (+ a_z)."""
+        return 4 if self.altitude_control else 3
 
     @property
-    def action_high(self) -> tuple[float, float, float]:
-        return (self.move_max, self.move_max, self.power_max_dbm)
+    def action_low(self) -> tuple[float, ...]:
+        low = (-self.move_max, -self.move_max, self.power_min_dbm)
+        return low + (-1.0,) if self.altitude_control else low
+
+    @property
+    def action_high(self) -> tuple[float, ...]:
+        high = (self.move_max, self.move_max, self.power_max_dbm)
+        return high + (1.0,) if self.altitude_control else high
+
+    @property
+    def a2g(self) -> dict[str, float]:
+        """The air-to-ground channel's parameters: each A2G_FIELDS value, set or from `environment`."""
+        preset = dict(zip(A2G_FIELDS, A2G_PRESETS[self.environment]))
+        return {name: preset[name] if getattr(self, name) is None else float(getattr(self, name))
+                for name in A2G_FIELDS}
 
     @property
     def energy_budget_mah(self) -> float:
@@ -244,7 +305,7 @@ class RelayConfig:
     def validate(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
-            if isinstance(v, bool):
+            if v is None or isinstance(v, bool):
                 continue
             if isinstance(v, float):
                 need(math.isfinite(v), f"{f.name} must be finite, got {v}")
@@ -294,6 +355,31 @@ class RelayConfig:
         need(0.0 <= self.gp_turn_prob <= 1.0, f"gp_turn_prob must be in [0, 1], got {self.gp_turn_prob}")
         need(0.0 < self.link_threshold < 1.0, f"link_threshold must be in (0, 1), got {self.link_threshold}")
 
+        # MODEL §13
+        need(self.channel in CHANNELS, f"channel must be one of {CHANNELS}, got {self.channel!r}")
+        need(self.environment in A2G_PRESETS,
+             f"environment must be one of {tuple(A2G_PRESETS)}, got {self.environment!r}")
+        need(self.altitude_mode in ALTITUDE_MODES,
+             f"altitude_mode must be one of {ALTITUDE_MODES}, got {self.altitude_mode!r}")
+        for name in A2G_FIELDS:
+            v = getattr(self, name)
+            need(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool)),
+                 f"{name} must be a number (or unset for the environment's value), got {v!r}")
+        a2g = self.a2g
+        positive_values = {name: a2g[name] for name in ("los_a", "los_b")}
+        for name, v in positive_values.items():
+            need(v > 0, f"{name} must be > 0, got {v}")
+        for name in ("sigma_los_db", "sigma_nlos_db"):
+            need(a2g[name] >= 0, f"{name} must be >= 0, got {a2g[name]}")
+        need(0 <= self.alt_min_m < self.alt_max_m,
+             f"altitude range must satisfy 0 <= alt_min_m < alt_max_m, got {self.alt_min_m} .. {self.alt_max_m}")
+        positive("climb_max_m")
+        non_negative("k_climb_mah_per_m")
+        if self.altitude_control:
+            need(self.alt_min_m <= self.uav_altitude_m <= self.alt_max_m,
+                 f"uav_altitude_m (where episodes start) must lie in [alt_min_m, alt_max_m] = "
+                 f"[{self.alt_min_m}, {self.alt_max_m}] with altitude_mode='action', got {self.uav_altitude_m}")
+
     # ------------------------------------------------------------- conversions
     def replace(self, **changes: Any) -> "RelayConfig":
         """A copy with some fields changed (validated); unknown names fail loudly."""
@@ -304,7 +390,7 @@ class RelayConfig:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
-        d = dataclasses.asdict(self)
+        d = {k: v for k, v in dataclasses.asdict(self).items() if v is not None}  # TOML has no null
         if isinstance(self.n_nfz, tuple):
             d["n_nfz"] = list(self.n_nfz)
         return d
@@ -371,6 +457,8 @@ def _coerce(key: str, value: Any) -> Any:
     t = _FIELD_TYPES.get(key)
     if t is None:
         return value  # replace() reports the unknown name
+    if t == "float | None":
+        t = "float"
     if t == "float" and isinstance(value, int) and not isinstance(value, bool):
         return float(value)
     if t == "float" and not isinstance(value, float):

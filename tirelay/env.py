@@ -17,16 +17,17 @@ SERIAL_BELOW = 32
 TORCH_PARALLEL_GRAIN = 32768
 
 _INFO_REGIONS = (*TERM_NAMES, "coverage", "connectivity", "energy_mah", "live_uavs",
-                 "nfz_violations", "p_ug", "p_uu", "link_ug", "link_uu", "covered", "done",
+                 "nfz_violations", "p_ug", "p_uu", "link_ug", "link_uu", "p_los", "los_ug", "covered", "done",
                  *FINAL_KEYS)
 
 
-def check_action_shape(actions: torch.Tensor, num_worlds: int, n_uavs: int) -> None:
-    want = (num_worlds, n_uavs, 3)
+def check_action_shape(actions: torch.Tensor, num_worlds: int, n_uavs: int, act_dim: int = 3) -> None:
+    want = (num_worlds, n_uavs, act_dim)
     if not isinstance(actions, torch.Tensor):
         raise TypeError(f"actions must be a torch.Tensor of shape {want}, got {type(actions).__name__}")
     if tuple(actions.shape) != want:
-        raise ValueError(f"actions must have shape (W, N, 3) = {want}, got {tuple(actions.shape)}")
+        hint = " (a_x, a_y, a_p, a_z: altitude_mode='action' adds a_z)" if act_dim == 4 else ""
+        raise ValueError(f"actions must have shape (W, N, A) = {want}{hint}, got {tuple(actions.shape)}")
 
 
 def raise_non_finite(actions: torch.Tensor) -> None:
@@ -41,9 +42,10 @@ class RelayEnv:
     """`num_worlds` independent relay worlds, stepped together.
 
     All returned tensors are views of buffers the env owns and **overwrites on the next
-    `step`/`reset`**: clone what you keep. `step(actions)` takes a `(W, N, 3)` float32
-    tensor in the paper's units (a_x, a_y in [-0.1, 0.1], a_p in [0, 50] dBm by default;
-    values outside are clipped).
+    `step`/`reset`**: clone what you keep. `step(actions)` takes a `(W, N, A)` float32
+    tensor in the paper's units (a_x, a_y in [-0.1, 0.1], a_p in [0, 50] dBm by default,
+    and a_z in [-1, 1] when `altitude_mode="action"`, A = config.act_dim; values outside
+    are clipped).
 
     arch="cuda" with CUDA tensors is supported by the code but untested here (no GPU).
     """
@@ -104,7 +106,7 @@ class RelayEnv:
 
     def step(self, actions: torch.Tensor) -> StepResult:
         """Advance every world one step; finished worlds reset in the same step."""
-        check_action_shape(actions, self.num_worlds, self.config.n_uavs)
+        check_action_shape(actions, self.num_worlds, self.config.n_uavs, self.config.act_dim)
         if actions.dtype != torch.float32 or not actions.is_contiguous() or actions.device != self.device:
             actions = actions.to(device=self.device, dtype=torch.float32).contiguous()
         if actions.requires_grad:
@@ -166,12 +168,12 @@ class RelayEnv:
         return torch.tensor(self.config.action_high, dtype=torch.float32)
 
     def __getattr__(self, name: str):
-        # uav_pos, battery_mah, alive, power_dbm, gp_pos, gp_vel, gp_speed, nfz,
+        # uav_pos, uav_alt, battery_mah, alive, power_dbm, gp_pos, gp_vel, gp_speed, nfz,
         # nfz_count, explore, t, episode: live views of the current state
         if name in _STATE_VIEWS and "_views" in self.__dict__:
             return self.__dict__["_views"][name]
         raise AttributeError(f"{type(self).__name__!r} has no attribute {name!r}")
 
 
-_STATE_VIEWS = ("uav_pos", "battery_mah", "alive", "power_dbm", "gp_pos", "gp_vel", "gp_speed",
+_STATE_VIEWS = ("uav_pos", "uav_alt", "battery_mah", "alive", "power_dbm", "gp_pos", "gp_vel", "gp_speed",
                 "nfz", "nfz_count", "explore", "t", "episode")

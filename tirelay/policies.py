@@ -1,8 +1,8 @@
 """Built-in policies: the floor any learner must beat.
 
 A policy is called with an env (`RelayEnv` or `ReferenceEnv`: both expose the state views
-`uav_pos`, `gp_pos`, `nfz`, `nfz_count`, `alive`, `t`) and returns a `(W, N, 3)` float32
-action batch in the paper's units. The heuristic reads the true world state (it is a
+`uav_pos`, `uav_alt`, `gp_pos`, `nfz`, `nfz_count`, `alive`, `t`) and returns a `(W, N, A)`
+float32 action batch in the paper's units (A = config.act_dim: a_z joins with altitude control). The heuristic reads the true world state (it is a
 centralised engineer's baseline, not a decentralised policy).
 """
 
@@ -26,18 +26,18 @@ class RandomPolicy:
         self.gen = torch.Generator().manual_seed(seed)
 
     def __call__(self, env) -> torch.Tensor:
-        u = torch.rand((env.num_worlds, env.config.n_uavs, 3), generator=self.gen)
+        u = torch.rand((env.num_worlds, env.config.n_uavs, env.config.act_dim), generator=self.gen)
         return self.low + u * (self.high - self.low)
 
 
 class HoverPolicy:
-    """Stay where spawned, transmitting at a fixed moderate power."""
+    """Stay where spawned (and at the start altitude), transmitting at a fixed moderate power."""
 
     def __init__(self, config: RelayConfig, seed: int = 0, power_dbm: float = 35.0) -> None:
         self.power_dbm = min(max(power_dbm, config.power_min_dbm), config.power_max_dbm)
 
     def __call__(self, env) -> torch.Tensor:
-        a = torch.zeros((env.num_worlds, env.config.n_uavs, 3))
+        a = torch.zeros((env.num_worlds, env.config.n_uavs, env.config.act_dim))
         a[..., 2] = self.power_dbm
         return a
 
@@ -52,25 +52,54 @@ class HeuristicPolicy:
     - Motion: straight to the target at full speed; near it, a small orbit (a step just
       over `hover_eps`) avoids the hover penalty for almost no energy.
     - NFZs: a planned position inside a zone (plus a margin) is pushed out to its rim.
-    - Power: the link budget for the farthest served GP (or nearest UAV neighbour) plus
-      a fading margin, so nearby clusters cost little energy; capped at what the
-      battery can sustain until the episode's end.
+    - Power: the link budget for the hardest served GP link (or nearest UAV neighbour)
+      plus a fading margin, so nearby clusters cost little energy; capped at what the
+      battery can sustain until the episode's end. With channel="a2g" a link's budget is
+      its mean loss: free space plus the LoS-weighted excess loss (MODEL §13).
+    - Altitude (altitude_mode="action"): of `alt_levels` altitudes in [alt_min, alt_max],
+      the one whose hardest served link has the smallest mean loss, at full climb rate.
     """
 
     def __init__(self, config: RelayConfig, seed: int = 0, cohesion: float = 0.15,
-                 margin_db: float = 6.0, nfz_margin: float = 0.01, kmeans_iters: int = 3) -> None:
+                 margin_db: float = 6.0, nfz_margin: float = 0.01, kmeans_iters: int = 3,
+                 alt_levels: int = 19) -> None:
         self.c = config
         self.cohesion = cohesion
         self.margin_db = margin_db
         self.nfz_margin = nfz_margin
         self.kmeans_iters = kmeans_iters
+        self.alt_levels = alt_levels
 
-    def _budget_power(self, d_m: torch.Tensor) -> torch.Tensor:
-        """Power (dBm) that puts a link of distance d_m at rssi_th + margin."""
+    def _fspl_db(self, d_m: torch.Tensor) -> torch.Tensor:
+        return 20 * torch.log10(d_m.clamp_min(1.0) / 1000) + 20 * math.log10(self.c.freq_ghz) + FSPL_KM_GHZ_DB
+
+    def _ground_loss_db(self, h_m: torch.Tensor, alt_m: torch.Tensor) -> torch.Tensor:
+        """Mean air-ground loss (dB) at horizontal distance h_m and altitude alt_m."""
         c = self.c
-        fspl = 20 * torch.log10(d_m.clamp_min(1.0) / 1000) + 20 * math.log10(c.freq_ghz) + FSPL_KM_GHZ_DB
-        p = c.rssi_th_dbm + self.margin_db + fspl - c.g_ant_db
+        loss = self._fspl_db(torch.sqrt(h_m**2 + alt_m**2))
+        if c.channel == "a2g":
+            a = c.a2g
+            theta = torch.rad2deg(torch.atan2(alt_m, h_m.clamp_min(1.0)))
+            p_los = 1.0 / (1.0 + a["los_a"] * torch.exp(-a["los_b"] * (theta - a["los_a"])))
+            loss = loss + p_los * a["eta_los_db"] + (1.0 - p_los) * a["eta_nlos_db"]
+        return loss
+
+    def _budget_power(self, loss_db: torch.Tensor) -> torch.Tensor:
+        """Power (dBm) that puts a link of mean loss loss_db at rssi_th + margin."""
+        c = self.c
+        p = c.rssi_th_dbm + self.margin_db + loss_db - c.g_ant_db
         return p.clamp(c.power_min_dbm, c.power_max_dbm)
+
+    def _best_altitude(self, q: torch.Tensor, gp: torch.Tensor, served: torch.Tensor, alt: torch.Tensor) -> torch.Tensor:
+        """(W, N) the level whose hardest link from q to the served GPs has the least mean loss;
+        the current altitude for a UAV that serves none."""
+        c = self.c
+        levels = torch.linspace(c.alt_min_m, c.alt_max_m, self.alt_levels)  # (L,)
+        h = (torch.cdist(q, gp) * c.area_m)[..., None]  # (W, N, M, 1)
+        loss = self._ground_loss_db(h, levels.expand_as(h.expand(*h.shape[:3], len(levels))))
+        worst = torch.where(served[..., None], loss, torch.full_like(loss, -1e9)).amax(2)  # (W, N, L)
+        best = levels[worst.argmin(-1)]
+        return torch.where(served.any(2), best, alt)
 
     def __call__(self, env) -> torch.Tensor:
         c = self.c
@@ -122,23 +151,36 @@ class HeuristicPolicy:
                 q = (q + push.sum(2)).clamp(0.0, 1.0)
         move = ((q - uav) / scale).clamp(-c.move_max, c.move_max)
 
-        # power from the link budget of the hardest link this UAV must hold
-        gp_d = torch.cdist(uav, gp) * c.area_m  # (W, N, M)
-        gp_d = torch.sqrt(gp_d**2 + c.uav_altitude_m**2)
+        # altitude: toward the level that serves this UAV's GPs best
         served_mask = torch.nn.functional.one_hot(torch.where(alive[:, None, :], torch.cdist(gp, uav), big).argmin(2), N).transpose(1, 2).bool()
-        far_gp = torch.where(served_mask, gp_d, torch.zeros_like(gp_d)).amax(2)  # (W, N)
+        alt = env.uav_alt.detach().to("cpu", torch.float32) if c.altitude_control else torch.full((W, N), c.uav_altitude_m)
+        climb_m = torch.zeros(W, N)
+        if c.altitude_control:
+            climb = ((self._best_altitude(q, gp, served_mask, alt) - alt) / c.climb_max_m).clamp(-1.0, 1.0)
+            climb_m = climb * c.climb_max_m
+            alt = (alt + climb_m).clamp(c.alt_min_m, c.alt_max_m)
+
+        # power from the link budget of the hardest link this UAV must hold
+        gp_h = torch.cdist(uav, gp) * c.area_m  # (W, N, M)
         uu = torch.cdist(uav, uav) * c.area_m
         uu = torch.where(torch.eye(N, dtype=torch.bool)[None] | ~alive[:, None, :], big, uu)
         near_uav = uu.amin(2) if N > 1 else torch.zeros(W, N)
-        need = torch.maximum(far_gp, torch.where(near_uav < big, near_uav, torch.zeros_like(near_uav)))
-        power = self._budget_power(need)
+        near_uav = torch.where(near_uav < big, near_uav, torch.zeros_like(near_uav))
+        if c.channel == "fspl" and not c.altitude_control:  # the farther of the two links is the harder one
+            far_gp = torch.where(served_mask, torch.sqrt(gp_h**2 + c.uav_altitude_m**2), torch.zeros_like(gp_h)).amax(2)
+            power = self._budget_power(self._fspl_db(torch.maximum(far_gp, near_uav)))
+        else:
+            gp_loss = torch.where(served_mask, self._ground_loss_db(gp_h, alt[..., None]), torch.full_like(gp_h, -1e9)).amax(2)
+            power = self._budget_power(torch.maximum(gp_loss, self._fspl_db(near_uav)))
         # never spend faster than the battery can sustain until the episode ends
         steps_left = (c.max_steps - env.t.detach().to("cpu").float()).clamp_min(1.0)[:, None]
         moved_m = (q - uav).norm(dim=2) * c.area_m
-        spare = env.battery_mah.detach().to("cpu") / steps_left - c.e_hover_mah - c.k_move_mah_per_m * moved_m
+        spare = (env.battery_mah.detach().to("cpu") / steps_left - c.e_hover_mah - c.k_move_mah_per_m * moved_m
+                 - c.k_climb_mah_per_m * climb_m.clamp_min(0.0))
         sustainable = 10 * torch.log10(spare.clamp_min(1e-6) * 1000 / max(c.k_comm_mah_per_w, 1e-9))
         power = torch.minimum(power, sustainable).clamp(c.power_min_dbm, c.power_max_dbm)
-        return torch.cat([move, power[..., None]], dim=2)
+        parts = [move, power[..., None]] + ([climb[..., None]] if c.altitude_control else [])
+        return torch.cat(parts, dim=2)
 
 
 def make_policy(name: str, config: RelayConfig, seed: int = 0, **kwargs):

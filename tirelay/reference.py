@@ -14,7 +14,8 @@ from tirelay import rng
 from tirelay.config import RelayConfig
 from tirelay.reference_parts import (distance, explore_cell, global_state, inside_any_zone,
                                      link_probs_ug, link_probs_uu, observation, r_comm, r_dist,
-                                     r_uav, relay_connectivity, step_energy_mah)
+                                     r_uav, relay_connectivity, step_energy_mah, uav_altitudes_m,
+                                     uav_distances_m)
 from tirelay.types import INFO_DOC, TERM_NAMES, StepResult
 
 f32 = np.float32
@@ -32,7 +33,7 @@ def _accumulate(acc: np.ndarray, value) -> np.ndarray:
 class ReferenceEnv:
     """W independent relay worlds stepped in NumPy.
 
-    actions: (W, N, 3) in the paper's units (a_x, a_y, a_p dBm); obs: (W, N, obs_dim)
+    actions: (W, N, A) in the paper's units (a_x, a_y, a_p dBm[, a_z]; A = config.act_dim); obs: (W, N, obs_dim)
     float32; state: (W, state_dim) float32; see tirelay.types for info.
     """
 
@@ -49,6 +50,7 @@ class ReferenceEnv:
 
         w, n, m, k, c = self.num_worlds, config.n_uavs, config.n_ground, config.k_max, config.explore_cells
         self._uav_pos = np.zeros((w, n, 2), f32)
+        self._uav_alt = np.zeros((w, n), f32)
         self._battery = np.zeros((w, n), f32)
         self._alive = np.zeros((w, n), bool)
         self._power = np.zeros((w, n), f32)
@@ -121,6 +123,7 @@ class ReferenceEnv:
             outside = ~inside_any_zone(_f64(cand[i]), zones)
             first = int(np.argmax(outside)) if outside.any() else 0
             self._uav_pos[w, i] = cand[i, first]
+        self._uav_alt[w] = cfg.uav_altitude_m
 
         # 3. GPs: position, speed, heading, velocity
         gp = np.arange(cfg.n_ground)
@@ -158,6 +161,7 @@ class ReferenceEnv:
             nfz_violations=np.zeros(w_all, np.int32), alive=np.zeros((w_all, n), bool),
             power_dbm=np.zeros((w_all, n), f32), p_ug=np.zeros((w_all, n, m), f32),
             p_uu=np.zeros((w_all, n, n), f32), link_ug=np.zeros((w_all, n, m), bool),
+            p_los=np.zeros(w_all, f32), los_ug=np.zeros((w_all, n, m), bool),
             link_uu=np.zeros((w_all, n, n), bool), covered=np.zeros((w_all, m), bool),
             done=np.zeros(w_all, bool), final_obs=np.zeros((w_all, n, self.obs_dim), f32),
             final_state=np.zeros((w_all, self.state_dim), f32), episode_return=np.zeros(w_all, f32),
@@ -190,14 +194,14 @@ class ReferenceEnv:
             info={name: torch.from_numpy(value) for name, value in info.items()})
 
     def _check_actions(self, actions) -> np.ndarray:
-        """(W, N, 3) float64 actions; raises ValueError on a wrong shape or a non-finite value."""
+        """(W, N, A) float64 actions; raises ValueError on a wrong shape or a non-finite value."""
         if isinstance(actions, torch.Tensor):
             acts = actions.detach().cpu().to(torch.float64).numpy()
         else:
             acts = np.asarray(actions, dtype=np.float64)
-        expected = (self.num_worlds, self.config.n_uavs, 3)
+        expected = (self.num_worlds, self.config.n_uavs, self.config.act_dim)
         if acts.shape != expected:
-            raise ValueError(f"actions must have shape (W, N, 3) = {expected}, got {tuple(acts.shape)}")
+            raise ValueError(f"actions must have shape (W, N, A) = {expected}, got {tuple(acts.shape)}")
         if self.config.check_actions:
             bad = np.argwhere(~np.isfinite(acts).all(axis=-1))
             if len(bad):
@@ -228,10 +232,19 @@ class ReferenceEnv:
         self._uav_pos[w] = q
         self._power[w] = np.where(alive0, a[:, 2], 0.0).astype(f32)
         moved = distance(_f64(q[:, 0]) - _f64(p_old[:, 0]), _f64(q[:, 1]) - _f64(p_old[:, 1]))
+        climbed = np.zeros(cfg.n_uavs)
+        if cfg.altitude_control:  # the climb goes with the move (a blocked move keeps its altitude too)
+            h_old = self._uav_alt[w].copy()
+            h = np.clip(_f64(h_old) + cfg.climb_max_m * a[:, 3], cfg.alt_min_m, cfg.alt_max_m).astype(f32)
+            if cfg.nfz_mode == "block":
+                h[blocked] = h_old[blocked]
+            h[~alive0] = h_old[~alive0]
+            self._uav_alt[w] = h
+            climbed = np.maximum(_f64(h) - _f64(h_old), 0.0)
 
         # 2. energy and batteries
         power = _f64(self._power[w])
-        energy = np.where(alive0, step_energy_mah(cfg, moved, power), 0.0)
+        energy = np.where(alive0, step_energy_mah(cfg, moved, climbed, power), 0.0)
         battery = np.maximum(_f64(self._battery[w]) - energy, 0.0)
         self._battery[w] = battery.astype(f32)
 
@@ -253,8 +266,10 @@ class ReferenceEnv:
         active = alive0 & ~lost
 
         # 5-6. links, coverage, relay connectivity
-        p_ug = link_probs_ug(cfg, key, uav_xy, power, active, gp_xy)
-        p_uu = link_probs_uu(cfg, key, uav_xy, power, active)
+        alt_m = uav_altitudes_m(cfg, _f64(self._uav_alt[w]))
+        p_ug, los_ug, p_los = link_probs_ug(cfg, key, uav_xy, alt_m, power, active, gp_xy)
+        d_uu = uav_distances_m(cfg, uav_xy, alt_m)
+        p_uu = link_probs_uu(cfg, key, d_uu, power, active)
         link_ug, link_uu = p_ug >= cfg.link_threshold, p_uu >= cfg.link_threshold
         covered = link_ug.any(axis=0)
         coverage = covered.mean()
@@ -269,7 +284,7 @@ class ReferenceEnv:
         t_energy = energy.sum() / cfg.n_uavs / cfg.energy_budget_mah
         t_nfz = inside.sum() / n_alive0
         t_hover = (alive0 & (moved < cfg.hover_eps)).sum() / n_alive0
-        t_uav = r_uav(cfg, uav_xy, active, p_uu)
+        t_uav = r_uav(cfg, d_uu, active, p_uu)
         reward = float(cfg.w_dist * t_dist + cfg.w_comm * t_comm + cfg.w_explore * t_explore
                        - cfg.w_energy * t_energy - cfg.w_nfz * t_nfz - cfg.w_hover * t_hover
                        + cfg.w_uav * t_uav)
@@ -299,6 +314,8 @@ class ReferenceEnv:
         info["alive"][w], info["power_dbm"][w] = self._alive[w], self._power[w]
         info["p_ug"][w], info["p_uu"][w] = p_ug, p_uu
         info["link_ug"][w], info["link_uu"][w], info["covered"][w] = link_ug, link_uu, covered
+        info["los_ug"][w] = los_ug
+        info["p_los"][w] = p_los.sum() / (active.sum() * cfg.n_ground) if active.any() else 0.0
         info["done"][w] = done
         return reward, truncated, done
 
@@ -325,14 +342,14 @@ class ReferenceEnv:
 
     def _observe(self, w: int) -> np.ndarray:
         """(N, obs_dim) float32 observations of world w's current state."""
-        args = (_f64(self._uav_pos[w]), _f64(self._battery[w]), _f64(self._power[w]), self._alive[w],
+        args = (_f64(self._uav_pos[w]), _f64(self._uav_alt[w]), _f64(self._battery[w]), _f64(self._power[w]), self._alive[w],
                 int(self._t[w]), _f64(self._gp_pos[w]), self._covered[w],
                 _f64(self._nfz[w, : self._nfz_count[w]]))
         return np.stack([observation(self.config, i, *args) for i in range(self.config.n_uavs)])
 
     def _state(self, w: int) -> np.ndarray:
         """(state_dim,) float32 global state of world w."""
-        return global_state(self.config, _f64(self._uav_pos[w]), _f64(self._battery[w]), self._alive[w],
+        return global_state(self.config, _f64(self._uav_pos[w]), _f64(self._uav_alt[w]), _f64(self._battery[w]), self._alive[w],
                             int(self._t[w]), _f64(self._gp_pos[w]), self._covered[w],
                             _f64(self._nfz[w]), int(self._nfz_count[w]))
 
@@ -342,6 +359,11 @@ class ReferenceEnv:
     def uav_pos(self) -> torch.Tensor:
         """(W, N, 2) float32."""
         return torch.from_numpy(self._uav_pos.copy())
+
+    @property
+    def uav_alt(self) -> torch.Tensor:
+        """(W, N) float32 altitudes in metres (uav_altitude_m unless altitude_mode='action')."""
+        return torch.from_numpy(self._uav_alt.copy())
 
     @property
     def battery_mah(self) -> torch.Tensor:

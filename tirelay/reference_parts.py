@@ -13,6 +13,8 @@ from tirelay import rng
 from tirelay.config import RelayConfig
 from tirelay.spec import FSPL_KM_GHZ_DB, obs_segments, segments_size, state_segments
 
+DEG_PER_RAD = 57.29577951308232  # 180 / pi
+
 # ------------------------------------------------------------------ geometry
 
 
@@ -70,27 +72,61 @@ def link_prob(rssi: np.ndarray, rssi_th_dbm: float, rssi_scale_db: float) -> np.
         return 1.0 / (1.0 + np.exp(-(rssi - rssi_th_dbm) / rssi_scale_db))
 
 
-def link_probs_ug(cfg: RelayConfig, key: np.ndarray, uav_xy: np.ndarray, power_dbm: np.ndarray,
-                  active: np.ndarray, gp_xy: np.ndarray) -> np.ndarray:
-    """(N, M) UAV i -> GP j link probabilities; 0 for inactive UAVs."""
+def elevation_deg(h_m: np.ndarray, alt_m: np.ndarray) -> np.ndarray:
+    """Elevation (degrees) of a UAV at altitude alt_m seen from a GP h_m away horizontally (floored at 1 m)."""
+    return DEG_PER_RAD * np.arctan2(alt_m, np.maximum(h_m, 1.0))
+
+
+def los_probability(theta_deg: np.ndarray, a: float, b: float) -> np.ndarray:
+    """Al-Hourani's P_LoS = 1 / (1 + a exp(-b (theta - a))), theta in degrees (MODEL §13)."""
+    return 1.0 / (1.0 + a * np.exp(-b * (theta_deg - a)))
+
+
+def uav_altitudes_m(cfg: RelayConfig, uav_alt: np.ndarray) -> np.ndarray:
+    """(N,) float64 altitudes the links use: the stored ones with altitude control, else uav_altitude_m."""
+    return uav_alt if cfg.altitude_control else np.full(len(uav_alt), cfg.uav_altitude_m)
+
+
+def link_probs_ug(cfg: RelayConfig, key: np.ndarray, uav_xy: np.ndarray, alt_m: np.ndarray,
+                  power_dbm: np.ndarray, active: np.ndarray, gp_xy: np.ndarray):
+    """UAV i -> GP j links: (N, M) probabilities, (N, M) bool LoS flags and (N, M) P_LoS;
+    all 0 for inactive UAVs. With channel='fspl' every link is LoS (P_LoS = 1)."""
     n, m = len(uav_xy), len(gp_xy)
     h_m = cfg.area_m * pairwise_distance(uav_xy, gp_xy)
-    d_m = np.maximum(np.sqrt(h_m * h_m + cfg.uav_altitude_m * cfg.uav_altitude_m), 1.0)
+    alt = alt_m[:, None]
+    d_m = np.maximum(np.sqrt(h_m * h_m + alt * alt), 1.0)
     item = np.arange(n * m).reshape(n, m)
-    shadow = shadowing_db(cfg.sigma_ag_db, rng.draw_bits(key, rng.S_SHADOW_AG, item))
+    z = rng.normal(rng.draw_bits(key, rng.S_SHADOW_AG, item))
     fade = rayleigh_db(rng.draw_bits(key, rng.S_FADE_AG, item))
-    rssi = rssi_dbm(power_dbm[:, None], cfg.g_ant_db, fspl_db(d_m, cfg.freq_ghz) + shadow + fade)
-    p = link_prob(rssi, cfg.rssi_th_dbm, cfg.rssi_scale_db)
-    return np.where(active[:, None], p, 0.0)
+    if cfg.channel == "a2g":
+        c = cfg.a2g
+        p_los = los_probability(elevation_deg(h_m, alt), c["los_a"], c["los_b"])
+        los = rng.uniform(rng.draw_bits(key, rng.S_LOS_AG, item)) < p_los
+        loss = (fspl_db(d_m, cfg.freq_ghz) + np.where(los, c["eta_los_db"], c["eta_nlos_db"])
+                + np.where(los, c["sigma_los_db"], c["sigma_nlos_db"]) * z + np.where(los, 0.0, fade))
+    else:
+        p_los, los = np.ones((n, m)), np.ones((n, m), dtype=bool)
+        loss = fspl_db(d_m, cfg.freq_ghz) + cfg.sigma_ag_db * z + fade
+    p = link_prob(rssi_dbm(power_dbm[:, None], cfg.g_ant_db, loss), cfg.rssi_th_dbm, cfg.rssi_scale_db)
+    on = active[:, None]
+    return np.where(on, p, 0.0), los & on, np.where(on, p_los, 0.0)
 
 
-def link_probs_uu(cfg: RelayConfig, key: np.ndarray, uav_xy: np.ndarray, power_dbm: np.ndarray,
-                  active: np.ndarray) -> np.ndarray:
-    """(N, N) pair probabilities: the weaker direction; symmetric, 0 on the diagonal and
-    for pairs with an inactive UAV."""
-    n = len(uav_xy)
+def uav_distances_m(cfg: RelayConfig, uav_xy: np.ndarray, alt_m: np.ndarray) -> np.ndarray:
+    """(N, N) UAV-UAV distances in metres: horizontal, 3-D with altitude control."""
     h_m = cfg.area_m * pairwise_distance(uav_xy, uav_xy)
-    d_m = np.maximum(h_m, 1.0)
+    if cfg.altitude_control:
+        dz = alt_m[None, :] - alt_m[:, None]
+        h_m = np.sqrt(h_m * h_m + dz * dz)
+    return h_m
+
+
+def link_probs_uu(cfg: RelayConfig, key: np.ndarray, d_uu_m: np.ndarray, power_dbm: np.ndarray,
+                  active: np.ndarray) -> np.ndarray:
+    """(N, N) pair probabilities at distances d_uu_m: the weaker direction; symmetric, 0 on
+    the diagonal and for pairs with an inactive UAV."""
+    n = len(d_uu_m)
+    d_m = np.maximum(d_uu_m, 1.0)
     item = np.arange(n * n).reshape(n, n)  # i * N + j: transmitter i, receiver j
     shadow = shadowing_db(cfg.sigma_aa_db, rng.draw_bits(key, rng.S_SHADOW_AA, item))
     fade = rayleigh_db(rng.draw_bits(key, rng.S_FADE_AA, item))
@@ -125,9 +161,9 @@ def relay_connectivity(link_ug: np.ndarray, link_uu: np.ndarray) -> float:
 # ------------------------------------------------------------------- energy
 
 
-def step_energy_mah(cfg: RelayConfig, moved: np.ndarray, power_dbm: np.ndarray) -> np.ndarray:
-    """Energy one live UAV spends in a step: hover + flight + transmission."""
-    return (cfg.e_hover_mah + cfg.k_move_mah_per_m * moved * cfg.area_m
+def step_energy_mah(cfg: RelayConfig, moved: np.ndarray, climbed_m: np.ndarray, power_dbm: np.ndarray) -> np.ndarray:
+    """Energy one live UAV spends in a step: hover + flight + climb + transmission."""
+    return (cfg.e_hover_mah + cfg.k_move_mah_per_m * moved * cfg.area_m + cfg.k_climb_mah_per_m * climbed_m
             + cfg.k_comm_mah_per_w * 10.0 ** (power_dbm / 10.0) / 1000.0)
 
 
@@ -150,14 +186,15 @@ def r_comm(p_ug: np.ndarray, active: np.ndarray) -> float:
     return float(p_ug[active].max(axis=0).mean())
 
 
-def r_uav(cfg: RelayConfig, uav_xy: np.ndarray, active: np.ndarray, p_uu: np.ndarray) -> float:
-    """Mean over active pairs of -1 (too close), -0.5 (too far) or the pair probability."""
+def r_uav(cfg: RelayConfig, d_uu_m: np.ndarray, active: np.ndarray, p_uu: np.ndarray) -> float:
+    """Mean over active pairs of -1 (too close), -0.5 (too far) or the pair probability;
+    d_uu_m: (N, N) distances (`uav_distances_m`)."""
     idx = np.flatnonzero(active)
     if len(idx) < 2:
         return 0.0
     i, j = np.triu_indices(len(idx), 1)
     i, j = idx[i], idx[j]
-    h_m = cfg.area_m * distance(uav_xy[j, 0] - uav_xy[i, 0], uav_xy[j, 1] - uav_xy[i, 1])
+    h_m = d_uu_m[i, j]
     score = np.where(h_m < cfg.d_safe_uu_m, -1.0, np.where(h_m > cfg.d_max_uu_m, -0.5, p_uu[i, j]))
     return float(score.mean())
 
@@ -165,10 +202,16 @@ def r_uav(cfg: RelayConfig, uav_xy: np.ndarray, active: np.ndarray, p_uu: np.nda
 # ------------------------------------------------------ observation, state
 
 
-def observation(cfg: RelayConfig, i: int, uav_xy: np.ndarray, battery: np.ndarray,
+def altitude_fraction(cfg: RelayConfig, alt_m: np.ndarray) -> np.ndarray:
+    """(h - alt_min) / (alt_max - alt_min): altitudes as the observation and state hold them."""
+    return (alt_m - cfg.alt_min_m) / (cfg.alt_max_m - cfg.alt_min_m)
+
+
+def observation(cfg: RelayConfig, i: int, uav_xy: np.ndarray, uav_alt: np.ndarray, battery: np.ndarray,
                 power_dbm: np.ndarray, alive: np.ndarray, t: int, gp_xy: np.ndarray,
                 covered: np.ndarray, zones: np.ndarray) -> np.ndarray:
-    """UAV i's observation (obs_dim,) float32; zeros if it is dead. zones: (K, 3) present."""
+    """UAV i's observation (obs_dim,) float32; zeros if it is dead. zones: (K, 3) present;
+    uav_alt: (N,) stored altitudes (m), read with altitude control only."""
     if not alive[i]:
         return np.zeros(cfg.obs_dim, dtype=np.float32)
     p = uav_xy[i]
@@ -183,8 +226,11 @@ def observation(cfg: RelayConfig, i: int, uav_xy: np.ndarray, battery: np.ndarra
     return _by_segment(obs_segments(cfg), {
         "own_pos": p, "own_battery": battery[i] / cfg.battery_mah,
         "own_power": (power_dbm[i] - cfg.power_min_dbm) / (cfg.power_max_dbm - cfg.power_min_dbm),
+        "own_alt": altitude_fraction(cfg, uav_alt[i]) if cfg.altitude_control else [],
         "time": t / cfg.max_steps, "gp_rel": gp_xy - p, "gp_covered": covered,
-        "uav_rel": uav_xy[others] - p, "uav_alive": alive[others], "nfz": slots})
+        "uav_rel": uav_xy[others] - p,
+        "uav_rel_alt": (uav_alt[others] - uav_alt[i]) / (cfg.alt_max_m - cfg.alt_min_m) if cfg.altitude_control else [],
+        "uav_alive": alive[others], "nfz": slots})
 
 
 def _by_segment(segments, values: dict) -> np.ndarray:
@@ -196,11 +242,12 @@ def _by_segment(segments, values: dict) -> np.ndarray:
     return out.astype(np.float32)
 
 
-def global_state(cfg: RelayConfig, uav_xy: np.ndarray, battery: np.ndarray, alive: np.ndarray,
-                 t: int, gp_xy: np.ndarray, covered: np.ndarray, nfz: np.ndarray,
+def global_state(cfg: RelayConfig, uav_xy: np.ndarray, uav_alt: np.ndarray, battery: np.ndarray,
+                 alive: np.ndarray, t: int, gp_xy: np.ndarray, covered: np.ndarray, nfz: np.ndarray,
                  nfz_count: int) -> np.ndarray:
     """The critic's state (state_dim,) float32. nfz: (K_max, 3), zero rows for absent zones."""
     present = np.arange(cfg.k_max) < nfz_count
     return _by_segment(state_segments(cfg), {
-        "uav_pos": uav_xy, "gp_pos": gp_xy, "nfz": nfz, "gp_covered": covered, "battery": battery / cfg.battery_mah,
+        "uav_pos": uav_xy, "uav_alt": altitude_fraction(cfg, uav_alt) if cfg.altitude_control else [],
+        "gp_pos": gp_xy, "nfz": nfz, "gp_covered": covered, "battery": battery / cfg.battery_mah,
         "alive": alive, "nfz_present": present, "time": t / cfg.max_steps})

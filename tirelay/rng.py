@@ -37,6 +37,7 @@ S_SHADOW_AG = 13
 S_FADE_AG = 15
 S_SHADOW_AA = 16
 S_FADE_AA = 18
+S_LOS_AG = 19  # channel="a2g": the LoS/NLoS draw of air-ground link i -> j, item i * M + j (MODEL §13)
 
 # Wichura's AS241 (PPND16) inverse normal CDF, relative error ~1e-16: a rational function
 # in the centre (85% of draws, no transcendental) and sqrt(-log) in the tails. Cheaper

@@ -70,14 +70,17 @@ def _layout(parts: list[tuple[str, int, int, str]]) -> dict[str, Segment]:
 def obs_segments(cfg: RelayConfig) -> dict[str, Segment]:
     """UAV i's observation, in order (docs/model-notes.md "Observation of UAV i")."""
     n, m = cfg.n_uavs, cfg.n_ground
+    alt = 1 if cfg.altitude_control else 0  # the altitude segments are empty at fixed altitude
     return _layout([
         ("own_pos", 1, 2, "own position (x, y) in map units"),
         ("own_battery", 1, 1, "battery / battery_mah"),
         ("own_power", 1, 1, "last power, (P - power_min) / (power_max - power_min)"),
+        ("own_alt", alt, 1, "own altitude, (h - alt_min) / (alt_max - alt_min) (altitude_mode='action')"),
         ("time", 1, 1, "t / max_steps"),
         ("gp_rel", m, 2, "every GP's position minus own, x and y interleaved"),
         ("gp_covered", m, 1, "1 where the GP had an established link last step"),
         ("uav_rel", n - 1, 2, "other UAVs' positions minus own, ascending index, self skipped"),
+        ("uav_rel_alt", alt * (n - 1), 1, "other UAVs' altitudes minus own / (alt_max - alt_min) (altitude_mode='action')"),
         ("uav_alive", n - 1, 1, "other UAVs' alive flags"),
         ("nfz", cfg.obs_nfz, 4, "nearest zones by edge distance: centre minus own (2), radius, present flag"),
     ])
@@ -89,6 +92,7 @@ def state_segments(cfg: RelayConfig) -> dict[str, Segment]:
     n, m, k = cfg.n_uavs, cfg.n_ground, cfg.k_max
     return _layout([
         ("uav_pos", n, 2, "UAV positions (dead ones where they died)"),
+        ("uav_alt", n if cfg.altitude_control else 0, 1, "UAV altitudes, (h - alt_min) / (alt_max - alt_min) (altitude_mode='action')"),
         ("gp_pos", m, 2, "GP positions"),
         ("nfz", k, 3, "zones (cx, cy, r), zero rows past the world's count"),
         ("gp_covered", m, 1, "GP covered flags"),
@@ -104,7 +108,7 @@ def segments_size(segments: dict[str, Segment]) -> int:
 
 
 def layout_table(segments: dict[str, Segment]) -> str:
-    """A Markdown table of the segments (for the docs)."""
+    """A Markdown table of the non-empty segments (for the docs)."""
     rows = ["| segment | offset | entities x width | meaning |", "|---|---|---|---|"]
-    rows += [f"| `{s.name}` | {s.start} | {s.count} x {s.width} | {s.meaning} |" for s in segments.values()]
+    rows += [f"| `{s.name}` | {s.start} | {s.count} x {s.width} | {s.meaning} |" for s in segments.values() if s.size]
     return "\n".join(rows)

@@ -30,6 +30,8 @@ INFO_DOC = {
     "p_uu": "(W, N, N) float32, UAV-UAV pair probabilities (symmetric, 0 diagonal)",
     "link_ug": "(W, N, M) bool, established UAV-GP links",
     "link_uu": "(W, N, N) bool, established UAV-UAV links",
+    "p_los": "(W,) float32, mean air-ground LoS probability over the links of live UAVs (1 with channel='fspl')",
+    "los_ug": "(W, N, M) bool, air-ground links drawn line-of-sight this step (all live links with 'fspl')",
     "covered": "(W, M) bool",
     "done": "(W,) bool, the world finished an episode and was reset in this step",
     # valid only where done

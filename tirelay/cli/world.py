@@ -30,7 +30,13 @@ def register(sub, bench_sub) -> None:
     p = sub.add_parser("calibrate", help="link probability vs distance, and the built-in policies' returns",
                        description="Evidence that the task is not degenerate: the link-probability curve "
                                    "against distance for several powers, and the returns of random, hover "
-                                   "and heuristic on the config.")
+                                   "and heuristic on the config. With --set channel=a2g also the LoS "
+                                   "probability against elevation for every environment preset and the "
+                                   "link probability against altitude.",
+                       epilog="examples:\n  tirelay calibrate\n"
+                              "  tirelay calibrate --set channel=a2g --set environment=urban\n"
+                              "  tirelay calibrate --set channel=a2g --set altitude_mode=action --worlds 256",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--worlds", type=positive_count, default=1024,
                    help="worlds (one episode each) per built-in policy (default 1024)")
     finish_command(p, _cmd_calibrate, seed="seed of the worlds and of the policies")
@@ -83,17 +89,37 @@ def _cmd_rollout(args) -> int:
 
 
 def _cmd_calibrate(args) -> int:
-    from tirelay.calibration import DISTANCES_M, POWERS_DBM, evaluate_policy, link_curve
+    from tirelay.calibration import (ALTITUDE_POWER_DBM, ALTITUDES_M, DISTANCES_M, ELEVATIONS_DEG, POWERS_DBM,
+                                     evaluate_policy, link_curve, los_curve)
     from tirelay.tables import format_table, metrics_table
 
     config = load_config(args)
     powers, dists = list(POWERS_DBM), list(DISTANCES_M)
     curves = link_curve(config, powers, dists)
-    print("mean air-ground link probability (over shadowing and Rayleigh fading) by transmit power and "
-          "horizontal distance")
+    a2g = config.channel == "a2g"
+    draws = f"LoS/NLoS, shadowing and fading, {config.environment}" if a2g else "shadowing and Rayleigh fading"
+    print(f"mean air-ground link probability (over {draws}) by transmit power and horizontal distance, "
+          f"at {config.uav_altitude_m:g} m")
     print(format_table(["power \\ dist"] + [f"{d} m" for d in dists],
                        [[f"{p} dBm"] + [f"{v:.2f}" for v in row] for p, row in zip(powers, curves)]))
     print()
+    channel = {}
+    if a2g:
+        elevations, altitudes = list(ELEVATIONS_DEG), list(ALTITUDES_M)
+        los = los_curve(config, elevations)
+        print("line-of-sight probability P_LoS by elevation angle, each environment preset (MODEL §13)")
+        print(format_table(["environment \\ elevation"] + [f"{e} deg" for e in elevations],
+                           [[name + (" (this config)" if name == config.environment else "")]
+                            + [f"{v:.2f}" for v in row] for name, row in los.items()]))
+        print()
+        by_alt = [link_curve(config, [ALTITUDE_POWER_DBM], dists, altitude_m=h)[0] for h in altitudes]
+        print(f"the altitude trade-off: mean link probability at {ALTITUDE_POWER_DBM} dBm by UAV altitude and "
+              f"horizontal distance ({config.environment})")
+        print(format_table(["altitude \\ dist"] + [f"{d} m" for d in dists],
+                           [[f"{h} m"] + [f"{v:.2f}" for v in row] for h, row in zip(altitudes, by_alt)]))
+        print()
+        channel = {"elevations_deg": elevations, "p_los": los, "altitudes_m": altitudes,
+                   "power_dbm": ALTITUDE_POWER_DBM, "by_altitude": by_alt}
     summaries = {}
     for name in POLICIES:
         summaries[name] = evaluate_policy(config, name, args.worlds, config.max_steps, args.seed).summary()
@@ -107,7 +133,7 @@ def _cmd_calibrate(args) -> int:
     print(f"heuristic leads the better of random/hover by {lead:.1f} return ({100 * lead / abs(best_floor):.0f}%): "
           f"{'not degenerate' if ok else 'WARNING: heuristic does not clearly win'}")
     write_json(args.json, {"config": config.to_dict(), "link_probability": {
-        "powers_dbm": powers, "distances_m": dists, "air_ground": curves},
+        "powers_dbm": powers, "distances_m": dists, "air_ground": curves, **channel},
         "policies": summaries, "heuristic_lead": lead, "heuristic_clearly_wins": bool(ok)})
     return 0 if ok else 1
 
