@@ -78,6 +78,7 @@ _REGIONS = [
     ("fo", "connectivity", lambda d: ()),
     ("fo", "energy_mah", lambda d: ()),
     ("fo", "p_los", lambda d: ()),
+    ("fo", "altitude_m", lambda d: ()),
     ("fo", "power_out", lambda d: (d["N"],)),
     ("fo", "p_ug", lambda d: (d["N"], d["M"])),
     ("fo", "p_uu", lambda d: (d["N"], d["N"])),
@@ -89,6 +90,8 @@ _REGIONS = [
     ("fo", "episode_connectivity", lambda d: ()),
     ("fo", "episode_energy_mah", lambda d: ()),
     ("fo", "episode_nfz_violations", lambda d: ()),
+    ("fo", "episode_altitude_m", lambda d: ()),
+    ("fo", "episode_p_los", lambda d: ()),
     # uint8 flags
     ("bo", "alive", lambda d: (d["N"],)),
     ("bo", "alive_out", lambda d: (d["N"],)),

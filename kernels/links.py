@@ -14,7 +14,7 @@ from tirelay.kernels.runtime import ti
 
 @ti.func
 def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template()):
-    """UAV-GP links (and the step's mean P_LoS). Returns (r_dist, r_comm, coverage)."""
+    """UAV-GP links. Returns (r_dist, r_comm, coverage, mean P_LoS over the live UAVs' links)."""
     N, M = ip[I_N], ip[I_M]
     area, alt = fp[FP["area_m"]], fp[FP["uav_altitude_m"]]
     a2g, alt_ctl = ip[I_CHANNEL] == CHANNEL_A2G, ip[I_ALT_MODE] == ALT_ACTION
@@ -82,8 +82,7 @@ def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.templ
         r_dist = ti.min(ti.max((d_max - dist_sum / M) / (d_max - d_safe), 0.0), 1.0)
         r_comm = comm_sum / M
         mean_p_los = p_los_sum / (n_active * M)
-    fo[ip[O["p_los"]] + w] = f32(mean_p_los)
-    return r_dist, r_comm, ti.cast(n_covered, ti.f64) / M
+    return r_dist, r_comm, ti.cast(n_covered, ti.f64) / M, mean_p_los
 
 
 @ti.func

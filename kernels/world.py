@@ -14,8 +14,8 @@ from tirelay.kernels.regions import (ALT_ACTION, I_ALT_MODE, I_C, I_D, I_DS, I_K
                                      OBS_AT, STATE_AT, O, f32, u8)
 from tirelay.kernels.rng import TWO_PI, draw_bits, uniform, world_key
 from tirelay.kernels.runtime import ti
-from tirelay.spec import (ACC_CONNECTIVITY, ACC_COVERAGE, ACC_ENERGY, ACC_NFZ, ACC_RETURN, ACC_TERMS, N_ACC,
-                          N_TERMS)
+from tirelay.spec import (ACC_ALTITUDE, ACC_CONNECTIVITY, ACC_COVERAGE, ACC_ENERGY, ACC_NFZ, ACC_P_LOS, ACC_RETURN,
+                          ACC_TERMS, N_ACC, N_TERMS)
 
 @ti.func
 def nfz_inside(fs: ti.template(), ip: ti.template(), w, n_zones, x, y) -> ti.i32:
@@ -176,15 +176,16 @@ def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.temp
 
 @ti.func
 def move_uavs(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template(), n_zones):
-    """Movement, power, energy, NFZ test. Returns (alive0, inside, hovering, energy_mah)."""
+    """Movement, power, energy, NFZ test. Returns (alive0, inside, hovering, energy_mah, mean altitude of
+    the UAVs still flying)."""
     N = ip[I_N]
     mode = ip[I_MODE]
     mm, scale = fp[FP["move_max"]], fp[FP["uav_speed_scale"]]
     p_lo, p_hi, area = fp[FP["power_min_dbm"]], fp[FP["power_max_dbm"]], fp[FP["area_m"]]
     alt_ctl = ip[I_ALT_MODE] == ALT_ACTION
     climb, alt_lo, alt_hi = fp[FP["climb_max_m"]], fp[FP["alt_min_m"]], fp[FP["alt_max_m"]]
-    n_alive0, n_inside, n_hover = 0, 0, 0
-    energy = 0.0
+    n_alive0, n_inside, n_hover, n_active = 0, 0, 0, 0
+    energy, alt_sum = 0.0, 0.0
     for i in range(N):
         wi = w * N + i
         active = 0
@@ -228,11 +229,17 @@ def move_uavs(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo: 
             active = 1
             if mode == MODE_DESTROY and inside == 1:
                 active = 0
+            if active == 1:
+                n_active += 1
+                alt_sum += ti.cast(h_new, ti.f64) if alt_ctl else fp[FP["uav_altitude_m"]]
         else:
             fs[ip[O["power_dbm"]] + wi] = f32(0.0)
             fo[ip[O["power_out"]] + wi] = f32(0.0)
         is_[ip[O["scratch_active"]] + wi] = active
-    return n_alive0, n_inside, n_hover, energy
+    altitude = 0.0
+    if n_active > 0:
+        altitude = alt_sum / n_active
+    return n_alive0, n_inside, n_hover, energy, altitude
 
 
 @ti.func
@@ -303,14 +310,14 @@ def step_world(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo:
     key = world_key(is_[ip[O["seed"]] + w], is_[ip[O["world_id"]] + w], is_[ip[O["episode"]] + w], t + 1)
     n_zones = is_[ip[O["nfz_count"]] + w]
 
-    n_alive0, n_inside, n_hover, energy = 0, 0, 0, 0.0
-    r_dist, r_comm, coverage, r_uav, conn, r_explore = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    n_alive0, n_inside, n_hover, energy, altitude = 0, 0, 0, 0.0, 0.0
+    r_dist, r_comm, coverage, p_los, r_uav, conn, r_explore = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     if ti.static(phases & PH_MOVE):
-        n_alive0, n_inside, n_hover, energy = move_uavs(w, act, fs, is_, fo, bo, fp, ip, n_zones)
+        n_alive0, n_inside, n_hover, energy, altitude = move_uavs(w, act, fs, is_, fo, bo, fp, ip, n_zones)
     if ti.static(phases & PH_GPS):
         move_gps(w, key, fs, fp, ip)
     if ti.static(phases & PH_AIR_GROUND):
-        r_dist, r_comm, coverage = air_ground_links(w, key, fs, is_, fo, bo, fp, ip)
+        r_dist, r_comm, coverage, p_los = air_ground_links(w, key, fs, is_, fo, bo, fp, ip)
     if ti.static(phases & PH_AIR_AIR):
         r_uav = air_air_links(w, key, fs, is_, fo, bo, fp, ip)
     if ti.static(phases & PH_CONNECTIVITY):
@@ -349,7 +356,7 @@ def step_world(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo:
 
     # outputs and accumulators
     terms = ti.Vector([reward, r_dist, r_comm, r_explore, p_energy, p_nfz, p_hover, r_uav,
-                       coverage, conn, energy, ti.cast(n_inside, ti.f64)])
+                       coverage, conn, energy, ti.cast(n_inside, ti.f64), altitude, p_los])
     fo[ip[O["reward"]] + w] = f32(reward)
     fo[ip[O["r_dist"]] + w] = f32(r_dist)
     fo[ip[O["r_comm"]] + w] = f32(r_comm)
@@ -361,6 +368,8 @@ def step_world(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo:
     fo[ip[O["coverage"]] + w] = f32(coverage)
     fo[ip[O["connectivity"]] + w] = f32(conn)
     fo[ip[O["energy_mah"]] + w] = f32(energy)
+    fo[ip[O["altitude_m"]] + w] = f32(altitude)
+    fo[ip[O["p_los"]] + w] = f32(p_los)
     is_[ip[O["live_uavs"]] + w] = live
     is_[ip[O["nfz_violations"]] + w] = n_inside
     o_acc = ip[O["acc"]] + w * N_ACC
@@ -394,6 +403,8 @@ def finish_episode(w, length, fs: ti.template(), is_: ti.template(), fo: ti.temp
     fo[ip[O["episode_connectivity"]] + w] = f32(fs[o_acc + ACC_CONNECTIVITY] / n)
     fo[ip[O["episode_energy_mah"]] + w] = fs[o_acc + ACC_ENERGY]
     fo[ip[O["episode_nfz_violations"]] + w] = fs[o_acc + ACC_NFZ]
+    fo[ip[O["episode_altitude_m"]] + w] = f32(fs[o_acc + ACC_ALTITUDE] / n)
+    fo[ip[O["episode_p_los"]] + w] = f32(fs[o_acc + ACC_P_LOS] / n)
     is_[ip[O["episode_length"]] + w] = length
 
 

@@ -218,3 +218,18 @@ def test_a_3_wide_action_on_an_altitude_controlled_env_is_refused_with_the_reaso
     env = RelayEnv(RelayConfig(altitude_mode="action"), 2, seed=0)
     with pytest.raises(ValueError, match="altitude_mode='action' adds a_z"):
         env.step(torch.zeros(2, 3, 3))
+
+
+def test_episode_metrics_report_the_chosen_altitude_and_p_los():
+    cfg = RelayConfig(altitude_mode="action", channel="a2g", max_steps=6, n_nfz=0)
+    env = ReferenceEnv(cfg, 2, seed=8)
+    alts, p_los = [], []
+    for t in range(6):
+        info = env.step(actions(cfg, 30.0, 1.0).expand(2, -1, -1)).info
+        alts.append(info["altitude_m"].clone())
+        p_los.append(info["p_los"].clone())
+    assert alts[0].tolist() == [180.0, 180.0] and alts[-1].tolist() == [330.0, 330.0]
+    assert torch.all(info["done"])
+    assert info["episode_altitude_m"].tolist() == pytest.approx(torch.stack(alts).mean(0).tolist())
+    assert info["episode_p_los"].tolist() == pytest.approx(torch.stack(p_los).mean(0).tolist(), rel=1e-6)
+    assert torch.all(p_los[-1] > p_los[0])  # higher: steeper elevations, more line of sight

@@ -36,8 +36,8 @@ def write(tmp_path, text, name="s.toml"):
     return p
 
 
-@pytest.mark.parametrize("name", ["fig3", "fig5", "fig6", "fig7", "fig10", "fig11a", "fig11b"])
-@pytest.mark.parametrize("budget", ["quick", "paper"])
+@pytest.mark.parametrize("name, budget", [(f, b) for f in ("fig3", "fig5", "fig6", "fig7", "fig10", "fig11a", "fig11b")
+                                          for b in ("quick", "paper")] + [("a2g", "quick"), ("a2g", "full")])
 def test_every_bundled_sweep_plans_at_both_budgets(name, budget):
     plan = plan_sweep(resolve_sweep_file(name), budget)
     assert plan.runs and all(r.train["steps"] > 0 for r in plan.runs)
@@ -90,6 +90,7 @@ def test_run_values_override_the_budget_and_the_budget_overrides_train(tmp_path)
     (lambda t: t.replace('label = "MG"', 'label = "MG"\ncolour = "red"'), "unknown key 'colour'"),
     (lambda t: t + "[evaluate]\nepisodes = 0\n", "episodes must be >= 1"),
     (lambda t: t + "[evaluate]\nrepeats = 3\n", "unknown key 'repeats'"),
+    (lambda t: t + "[evaluate]\nbuiltin = [\"heuristc\"]\n", "did you mean heuristic"),
     (lambda t: t + "[evaluate.at]\nn_uavs = [3]\n", "changes the policy's input"),
     (lambda t: t + "[evaluate.at]\nn_nfz = [40]\n", "n_nfz must be <= 32"),
     (lambda t: t + "[paper]\naverage_reward = { MGX = 1.0 }\n", "unknown key 'MGX'"),

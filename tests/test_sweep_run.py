@@ -46,6 +46,7 @@ algo = "mappo"
 label = "MAPPO"
 [evaluate]
 episodes = 8
+builtin = ["heuristic", "hover"]
 [evaluate.at]
 n_nfz = [5]
 [paper]
@@ -105,6 +106,22 @@ def test_a_two_run_two_seed_sweep_completes_with_jobs_2(finished):
     assert "2/2 runs finished" in stdout
 
 
+def test_built_in_policies_are_evaluated_on_the_same_worlds_at_every_setting(finished):
+    from tirelay.config import RelayConfig
+    from tirelay.policies import make_policy
+    from tirelay.train.evaluate import EVAL_SEED, evaluate
+
+    out, _ = finished
+    plan = json.loads((out / "sweep.json").read_text())
+    env = plan["runs"][0]["env"]
+    for setting in evaluation(out, SECOND):
+        assert list(setting["builtin"]) == ["heuristic", "hover"]
+        cfg = RelayConfig.from_dict({**env, **setting["overrides"]})
+        want = evaluate(cfg, lambda s: make_policy("heuristic", cfg, seed=s), 8, EVAL_SEED).summary()
+        assert setting["builtin"]["heuristic"]["return"]["mean"] == pytest.approx(want["return"]["mean"], rel=1e-9)
+        assert setting["builtin"]["hover"]["p_hover"]["mean"] == 1.0
+
+
 def test_the_report_has_every_table_column_and_figure(finished, tmp_path):
     out, _ = finished
     from tirelay.cli import main
@@ -114,10 +131,11 @@ def test_the_report_has_every_table_column_and_figure(finished, tmp_path):
     for col in AVERAGE_COLUMNS + TEST_COLUMNS + PAPER_COLUMNS + ONSET_COLUMNS:
         assert col in text, col
     for section in ("## Definitions", "### Average reward", "### Tests against MAPPO", "### Against the paper",
-                    "### Generalisation over n_nfz", "### Reward terms"):
+                    "### Generalisation over n_nfz", "### Outcomes in evaluation", "### Reward terms"):
         assert section in text, section
     assert "Kendall" in text
-    for fig in ("learning_curves", "reward_terms", "generalisation_over_n_nfz"):
+    assert "| heuristic (built-in) |" in text and "| hover (built-in) |" in text
+    for fig in ("learning_curves", "reward_terms", "generalisation_over_n_nfz", "outcomes_by_setting"):
         png = tmp_path / f"tiny_{fig}.png"
         assert png.exists() and png.stat().st_size > 5000, fig
         assert f"]({png.name})" in text

@@ -16,7 +16,7 @@ SERIAL_BELOW = 32
 # torch runs an elementwise op on one thread below this many elements (at::internal::GRAIN_SIZE)
 TORCH_PARALLEL_GRAIN = 32768
 
-_INFO_REGIONS = (*TERM_NAMES, "coverage", "connectivity", "energy_mah", "live_uavs",
+_INFO_REGIONS = (*TERM_NAMES, "coverage", "connectivity", "energy_mah", "altitude_m", "live_uavs",
                  "nfz_violations", "p_ug", "p_uu", "link_ug", "link_uu", "p_los", "los_ug", "covered", "done",
                  *FINAL_KEYS)
 

@@ -70,6 +70,8 @@ class ReferenceEnv:
         self._conn_sum = np.zeros(w, f32)
         self._energy_sum = np.zeros(w, f32)
         self._nfz_sum = np.zeros(w, f32)
+        self._alt_sum = np.zeros(w, f32)
+        self._p_los_sum = np.zeros(w, f32)
         self.reset(seed=self.seed)
 
     # ------------------------------------------------------------------ reset
@@ -139,7 +141,8 @@ class ReferenceEnv:
         self._t[w] = 0
         self._explore[w] = 0
         self._covered[w] = False
-        for acc in (self._ret, self._terms, self._cov_sum, self._conn_sum, self._energy_sum, self._nfz_sum):
+        for acc in (self._ret, self._terms, self._cov_sum, self._conn_sum, self._energy_sum, self._nfz_sum,
+                    self._alt_sum, self._p_los_sum):
             acc[w] = 0.0
 
     def _velocity(self, w: int, heading: np.ndarray) -> np.ndarray:
@@ -169,6 +172,8 @@ class ReferenceEnv:
             episode_terms=np.zeros((w_all, len(TERM_NAMES)), f32),
             episode_coverage=np.zeros(w_all, f32), episode_connectivity=np.zeros(w_all, f32),
             episode_energy_mah=np.zeros(w_all, f32), episode_nfz_violations=np.zeros(w_all, f32),
+            altitude_m=np.zeros(w_all, f32), episode_altitude_m=np.zeros(w_all, f32),
+            episode_p_los=np.zeros(w_all, f32),
         )
         assert set(info) == set(INFO_DOC)
         obs = np.zeros((w_all, n, self.obs_dim), f32)
@@ -304,6 +309,10 @@ class ReferenceEnv:
         self._conn_sum[w] = _accumulate(self._conn_sum[w], connectivity)
         self._energy_sum[w] = _accumulate(self._energy_sum[w], energy.sum())
         self._nfz_sum[w] = _accumulate(self._nfz_sum[w], inside.sum())
+        altitude = alt_m[active].sum() / active.sum() if active.any() else 0.0
+        p_los_mean = p_los.sum() / (active.sum() * cfg.n_ground) if active.any() else 0.0
+        self._alt_sum[w] = _accumulate(self._alt_sum[w], altitude)
+        self._p_los_sum[w] = _accumulate(self._p_los_sum[w], p_los_mean)
 
         for name, value in zip(TERM_NAMES, terms):
             info[name][w] = value
@@ -314,8 +323,7 @@ class ReferenceEnv:
         info["alive"][w], info["power_dbm"][w] = self._alive[w], self._power[w]
         info["p_ug"][w], info["p_uu"][w] = p_ug, p_uu
         info["link_ug"][w], info["link_uu"][w], info["covered"][w] = link_ug, link_uu, covered
-        info["los_ug"][w] = los_ug
-        info["p_los"][w] = p_los.sum() / (active.sum() * cfg.n_ground) if active.any() else 0.0
+        info["los_ug"][w], info["p_los"][w], info["altitude_m"][w] = los_ug, p_los_mean, altitude
         info["done"][w] = done
         return reward, truncated, done
 
@@ -337,6 +345,8 @@ class ReferenceEnv:
         info["episode_connectivity"][w] = _f64(self._conn_sum[w]) / length
         info["episode_energy_mah"][w] = self._energy_sum[w]
         info["episode_nfz_violations"][w] = self._nfz_sum[w]
+        info["episode_altitude_m"][w] = _f64(self._alt_sum[w]) / length
+        info["episode_p_los"][w] = _f64(self._p_los_sum[w]) / length
 
     # --------------------------------------------------- observation, state
 

@@ -10,7 +10,7 @@ import torch
 from tirelay.types import TERM_NAMES
 
 EPISODE_METRICS = ("return", "length", *TERM_NAMES, "coverage", "connectivity", "energy_mah",
-                   "nfz_violations")
+                   "nfz_violations", "altitude_m", "p_los")
 
 
 @dataclass
@@ -55,6 +55,8 @@ class EpisodeCollector:
         c["connectivity"].append(info["episode_connectivity"][done].clone())
         c["energy_mah"].append(info["episode_energy_mah"][done].clone())
         c["nfz_violations"].append(info["episode_nfz_violations"][done].clone())
+        c["altitude_m"].append(info["episode_altitude_m"][done].clone())
+        c["p_los"].append(info["episode_p_los"][done].clone())
         return int(done.sum())
 
     def stats(self) -> EpisodeStats:

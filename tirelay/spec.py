@@ -24,7 +24,8 @@ from tirelay.types import TERM_NAMES
 FSPL_KM_GHZ_DB = 92.45
 
 # Episode accumulators per world, in slot order: the return, the unweighted terms
-# (TERM_NAMES order), then coverage, connectivity, energy and zone violations.
+# (TERM_NAMES order), then coverage, connectivity, energy, zone violations, the mean altitude
+# of the live UAVs and the mean air-ground P_LoS.
 N_TERMS = len(TERM_NAMES)
 ACC_RETURN = 0
 ACC_TERMS = 1  # slots ACC_TERMS .. ACC_TERMS + N_TERMS - 1
@@ -32,7 +33,9 @@ ACC_COVERAGE = ACC_TERMS + N_TERMS
 ACC_CONNECTIVITY = ACC_COVERAGE + 1
 ACC_ENERGY = ACC_CONNECTIVITY + 1
 ACC_NFZ = ACC_ENERGY + 1
-N_ACC = ACC_NFZ + 1
+ACC_ALTITUDE = ACC_NFZ + 1
+ACC_P_LOS = ACC_ALTITUDE + 1
+N_ACC = ACC_P_LOS + 1
 
 
 @dataclass(frozen=True)

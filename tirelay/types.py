@@ -22,6 +22,7 @@ INFO_DOC = {
     "coverage": "(W,) float32, fraction of GPs covered",
     "connectivity": "(W,) float32, fraction of GP pairs joined through UAV relays",
     "energy_mah": "(W,) float32, energy spent by all UAVs this step",
+    "altitude_m": "(W,) float32, mean altitude of the live UAVs this step (0 with none)",
     "live_uavs": "(W,) int32, UAVs alive after the step",
     "nfz_violations": "(W,) int32, UAVs inside a zone this step",
     "alive": "(W, N) bool, after the step (before autoreset)",
@@ -44,12 +45,14 @@ INFO_DOC = {
     "episode_connectivity": "(W,) float32, mean relay connectivity over the episode",
     "episode_energy_mah": "(W,) float32, energy spent over the episode",
     "episode_nfz_violations": "(W,) float32, UAV-steps inside a zone over the episode",
+    "episode_altitude_m": "(W,) float32, mean over the episode of altitude_m",
+    "episode_p_los": "(W,) float32, mean over the episode of p_los",
 }
 
 # keys whose values are meaningful only where info["done"] is True
 FINAL_KEYS = ("final_obs", "final_state", "episode_return", "episode_length", "episode_terms",
               "episode_coverage", "episode_connectivity", "episode_energy_mah",
-              "episode_nfz_violations")
+              "episode_nfz_violations", "episode_altitude_m", "episode_p_los")
 
 
 class StepResult(NamedTuple):

@@ -27,6 +27,7 @@ TEST_COLUMNS = ("setting", "method", "vs", "difference", "Student t (df)", "Stud
 PAPER_COLUMNS = ("method", "paper average reward", "paper ratio to MAPPO", "paper rank", "our average reward",
                  "our ratio to MAPPO", "our rank", "paper min-max normalised", "our min-max normalised")
 ONSET_COLUMNS = ("method", "decay onset (ours)", "decay onset (paper)")
+OUTCOME_METRICS = ("return", "coverage", "connectivity", "energy_mah", "altitude_m", "p_los")
 
 DEFINITIONS = f"""\
 ## Definitions
@@ -196,6 +197,21 @@ def trained_over_section(data: SweepData, key: str) -> str:
     return "\n".join(out)
 
 
+def outcomes_table(data: SweepData) -> str:
+    """Per setting: each learner's outcomes (± 95% CI over seeds), then each built-in policy's
+    on the same worlds (one policy: a mean over the episodes)."""
+    rows = []
+    for setting, runs in data.settings():
+        done = [r for r in runs if r.finished]
+        for r in done:
+            rows.append([_setting_name(setting), r.label] + [_pm(mean_ci(r.eval_values(m))) for m in OUTCOME_METRICS])
+        builtin = done[0].builtin() if done else {}
+        for name, summary in builtin.items():
+            rows.append([_setting_name(setting), f"{name} (built-in)"]
+                        + [f"{summary[m]['mean']:.2f}" if m in summary else "n/a" for m in OUTCOME_METRICS])
+    return md_table(["setting", "method", *OUTCOME_METRICS], rows)
+
+
 def terms_table(data: SweepData) -> str:
     rows = []
     for setting, runs in data.settings():
@@ -221,13 +237,15 @@ def sweep_section(data: SweepData, out: Path) -> str:
               f"- budget: {plan.budget}" + (f" ({plan.budget_description})" if plan.budget_description else ""),
               f"- evaluation: {eval_['episodes']} fresh worlds per seed (seed {eval_['seed']}), "
               f"{'deterministic' if eval_['deterministic'] else 'sampled'} actions"
-              + (f"; also at {', '.join(f'{k} = {v}' for k, v in eval_['at'].items())}" if eval_["at"] else ""),
+              + (f"; also at {', '.join(f'{k} = {v}' for k, v in eval_['at'].items())}" if eval_["at"] else "")
+              + (f"; built-in policies on the same worlds: {', '.join(eval_['builtin'])}" if eval_.get("builtin") else ""),
               ""]
     figs = []
     for what, fn, args in (("learning curves", plots.learning_curves, ()),
                            ("reward terms", plots.reward_terms, ()),
                            *[(f"generalisation over {k}", plots.eval_generalisation, (k,)) for k in data.at_keys()],
                            *[(f"reward against {k}", plots.trained_over, (k,)) for k in data.swept_env_keys()],
+                           ("outcomes by setting", plots.setting_outcomes, ()),
                            ("ε schedules", plots.epsilon_schedules, ())):
         slug = what.replace(" ", "_").replace("ε", "epsilon")
         p = fn(data, *args, out / f"{prefix}_{slug}.png")
@@ -243,6 +261,8 @@ def sweep_section(data: SweepData, out: Path) -> str:
     for k in data.swept_env_keys():
         parts += ["", f"### Trained at each {k}", "", trained_over_section(data, k)]
     if any(r.finished for r in data.runs):
+        parts += ["", "### Outcomes in evaluation (altitude_m: mean altitude of the live UAVs; p_los: mean "
+                  "air-ground LoS probability)", "", outcomes_table(data)]
         parts += ["", "### Reward terms (per-step means in evaluation, unweighted, ± 95% CI over seeds)", "",
                   terms_table(data)]
     if figs:

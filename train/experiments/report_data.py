@@ -61,7 +61,11 @@ class RunData:
         if not self.finished:
             return []
         s = self.result["evaluation"]["settings"][setting]
-        return [float(r[metric]["mean"]) for r in s["per_replica"]]
+        return [float(r[metric]["mean"]) for r in s["per_replica"] if metric in r]  # older results lack newer metrics
+
+    def builtin(self, setting: int = 0) -> dict[str, dict]:
+        """The built-in policies evaluated on this run's worlds ([evaluate] builtin): name -> summary."""
+        return self.eval_settings()[setting].get("builtin", {}) if self.finished else {}
 
     def eval_settings(self) -> list[dict]:
         return self.result["evaluation"]["settings"] if self.finished else []

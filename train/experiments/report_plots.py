@@ -182,6 +182,51 @@ def trained_over(data: SweepData, key: str, path: Path) -> Path | None:
     return _save(fig, path)
 
 
+def setting_outcomes(data: SweepData, path: Path) -> Path | None:
+    """Bars per setting of each learner (95% CI over seeds) and each built-in policy evaluated on
+    the same worlds: return, coverage, relay connectivity, chosen altitude. Drawn when the sweep
+    evaluates built-in policies ([evaluate] builtin)."""
+    groups = [(s, [r for r in runs if r.finished]) for s, runs in data.settings()]
+    groups = [(s, runs) for s, runs in groups if runs]
+    if not groups or not any(runs[0].builtin() for _, runs in groups):
+        return None
+    methods = list(dict.fromkeys([r.label for _, runs in groups for r in runs]
+                                 + [f"{n} (built-in)" for _, runs in groups for n in runs[0].builtin()]))
+    metrics = (("return", "evaluated return"), ("coverage", "coverage"), ("connectivity", "relay connectivity"),
+               ("altitude_m", "mean altitude of live UAVs (m)"))
+    plt = _plt()
+    fig, axes = plt.subplots(2, 2, figsize=(max(9.0, 1.3 * len(groups) * len(methods) / 2 + 3), 7.5), dpi=110)
+    colors = _colors(methods)
+    width = 0.8 / len(methods)
+    for ax, (metric, title) in zip(axes.flat, metrics):
+        for k, method in enumerate(methods):
+            xs, ms, hs = [], [], []
+            for g, (_, runs) in enumerate(groups):
+                run = next((r for r in runs if r.label == method), None)
+                builtin = runs[0].builtin().get(method.removesuffix(" (built-in)"))
+                if run is not None and run.eval_values(metric):
+                    c = mean_ci(run.eval_values(metric))
+                    m, h = c["mean"], 0.0 if math.isnan(c["half"]) else c["half"]
+                elif builtin is not None and metric in builtin:
+                    m, h = builtin[metric]["mean"], 0.0
+                else:
+                    continue
+                xs.append(g - 0.4 + (k + 0.5) * width)
+                ms.append(m)
+                hs.append(h)
+            ax.bar(xs, ms, width, yerr=hs, capsize=2, color=colors[method], label=method,
+                   hatch="//" if method.endswith("(built-in)") else None, edgecolor="white")
+        ax.set_xticks(range(len(groups)), [_setting_title(s) or "base" for s, _ in groups], rotation=20,
+                      fontsize=7, ha="right")
+        ax.set_title(title, fontsize=9)
+        ax.grid(alpha=0.3, axis="y")
+    axes.flat[0].legend(fontsize=7)
+    fig.suptitle(f"{data.plan.name}: outcomes by setting (learners: mean over seeds, 95% CI; built-in policies "
+                 "hatched, same worlds)", fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def epsilon_schedules(data: SweepData, path: Path) -> Path | None:
     """ε over training per run, and the evaluated return against each swept ε field."""
     keys = data.swept_eps_keys()

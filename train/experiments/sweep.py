@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from tirelay.config import RelayConfig, did_you_mean, read_toml
+from tirelay.types import POLICIES
 from tirelay.train.config import FIELD_KINDS, TrainConfig
 from tirelay.train.evaluate import EVAL_SEED
 from tirelay.train.experiments.naming import format_value, pretty
@@ -40,7 +41,7 @@ DEFAULT_EPISODES = 256
 _TOP = {"sweep": dict, "env": dict, "train": dict, "run": list, "grid": dict, "budget": dict,
         "evaluate": dict, "paper": dict}
 _SWEEP_KEYS = {"name": str, "description": str, "figures": list}
-_EVAL_KEYS = {"episodes": int, "deterministic": bool, "seed": int, "at": dict}
+_EVAL_KEYS = {"episodes": int, "deterministic": bool, "seed": int, "at": dict, "builtin": list}
 _BUDGET_KEYS = {"description": str, "episodes": int, "grid": dict}  # plus TrainConfig fields
 _PAPER_KEYS = {"figure": str, "average_reward": dict, "lead_over_mappo_pct": float, "decay_onset": dict,
                "note": str}
@@ -331,8 +332,16 @@ def _evaluate_table(path: Path, table: dict, budget_episodes: int | None) -> dic
     episodes = budget_episodes if budget_episodes is not None else table.get("episodes", DEFAULT_EPISODES)
     if episodes < 1:
         raise SweepError(f"{where}: episodes must be >= 1, got {episodes}")
-    return {"episodes": episodes, "deterministic": table.get("deterministic", True),
-            "seed": table.get("seed", EVAL_SEED), "at": at}
+    out = {"episodes": episodes, "deterministic": table.get("deterministic", True),
+           "seed": table.get("seed", EVAL_SEED), "at": at}
+    builtin = table.get("builtin", [])
+    for name in builtin:
+        if name not in POLICIES:
+            raise SweepError(f"{where}: builtin names built-in policies ({', '.join(POLICIES)}), got {name!r}"
+                             f"{did_you_mean(str(name), POLICIES)}")
+    if builtin:  # absent otherwise, so plans made before the key existed still match
+        out["builtin"] = list(builtin)
+    return out
 
 
 def _resolve_run(path: Path, where: str, name: str, label: str, params: dict, env_base: dict,

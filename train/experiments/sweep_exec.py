@@ -181,7 +181,8 @@ def worker(sweep_dir: str | Path, name: str) -> int:
               f"({learner.iteration} iterations)", flush=True)
         ev = plan.evaluate
         print(f"run {name}: evaluating on {ev['episodes']} fresh worlds per replica and setting", flush=True)
-        evaluation = evaluate_run(run_dir, ev["episodes"], ev["deterministic"], ev["seed"], ev["at"])
+        evaluation = evaluate_run(run_dir, ev["episodes"], ev["deterministic"], ev["seed"], ev["at"],
+                                  ev.get("builtin", []))
         result = {"format": RESULT_FORMAT, "version": 1, "sweep": plan.name, "budget": plan.budget, "run": name,
                   "label": run.label, "params": run.params, "evaluation": evaluation,
                   "worker_wall_s": time.time() - t0,
