@@ -40,25 +40,36 @@ def uav_colour(i: int) -> tuple[int, int, int]:
     return UAV_BGR[i % len(UAV_BGR)]
 
 
-def stack_frames(frames) -> dict[str, np.ndarray]:
-    """A list of Recorder frame dicts (or already-stacked arrays) -> name -> (T, V, ...)."""
+def stack_frames(frames, config: RelayConfig) -> dict[str, np.ndarray]:
+    """A list of Recorder frame dicts (or already-stacked arrays) -> name -> (T, V, ...).
+
+    Frames recorded before the altitude and LoS keys existed (an older .npz) lack them;
+    they get what those recordings showed (`with_defaults`)."""
     if isinstance(frames, dict):
-        arrays = frames
+        arrays = with_defaults(dict(frames), config)
     else:
         frames = list(frames)
         if not frames:
             raise ValueError("no frames to render: record at least one frame")
-        missing = [k for k in FRAME_KEYS if k not in frames[0]]
-        if missing:
-            raise ValueError(f"frame dicts lack {missing}; a frame needs all of {FRAME_KEYS}")
-        arrays = {k: np.stack([np.asarray(f[k]) for f in frames]) for k in FRAME_KEYS}
+        keys = [k for k in FRAME_KEYS if k in frames[0]]
+        arrays = with_defaults({k: np.stack([np.asarray(f[k]) for f in frames]) for k in keys}, config)
     missing = [k for k in FRAME_KEYS if k not in arrays]
     if missing:
-        raise ValueError(f"frame arrays lack {missing}; need all of {FRAME_KEYS}")
+        raise ValueError(f"frames lack {missing}; a frame needs all of {FRAME_KEYS}")
     T, V = arrays["t"].shape[:2]
     bad = [k for k in FRAME_KEYS if arrays[k].shape[:2] != (T, V)]
     if bad:
         raise ValueError(f"frame arrays {bad} do not share the leading (T, V) = {(T, V)} axes")
+    return arrays
+
+
+def with_defaults(arrays: dict[str, np.ndarray], config: RelayConfig) -> dict[str, np.ndarray]:
+    """`arrays` plus the keys older recordings lack, as they were then: every UAV at
+    uav_altitude_m, every established link line-of-sight (free space)."""
+    if "uav_alt" not in arrays and "uav_pos" in arrays:
+        arrays["uav_alt"] = np.full(arrays["uav_pos"].shape[:3], config.uav_altitude_m, np.float32)
+    if "los_ug" not in arrays and "link_ug" in arrays:
+        arrays["los_ug"] = np.asarray(arrays["link_ug"], bool).copy()
     return arrays
 
 
@@ -73,8 +84,29 @@ TITLE_TEMPLATE = "world 15  step 1000/1000  episode 10      map 10 x 10 km"
 METRICS_TEMPLATES = (  # the metrics line, or two lines where one would be too small
     ("reward +0.00 (return +000.0)   coverage 100%   relay connectivity 100%   energy 00.0 mAh (00000 total)",),
     ("reward +0.00 (return +000.0)   energy 00.0 mAh (00000 total)", "coverage 100%   relay connectivity 100%"))
-LEGEND = (("uav", "UAV (heading)"), ("dead", "dead UAV"), ("gp_cov", "GP covered"), ("gp", "GP not covered"),
-          ("ug", "UAV-GP link"), ("uu", "UAV-UAV link"), ("nfz", "no-fly zone"), ("bat", "battery, dBm"))
+# A UAV's marker radius is scaled from ALT_SCALE[0] at alt_min_m to ALT_SCALE[1] at alt_max_m
+# (altitude_mode="action"): a higher UAV looks nearer the viewer above the map.
+ALT_SCALE = (0.7, 1.4)
+
+
+def legend(config: RelayConfig) -> tuple[tuple[str, str], ...]:
+    """The legend's (icon kind, text) entries for what a tile of `config` shows: an
+    altitude entry where the UAVs choose their altitude, and with channel="a2g" the two
+    UAV-GP link styles (LoS solid, NLoS dashed) in place of the one."""
+    alt = (("alt", f"altitude {config.alt_min_m:g}-{config.alt_max_m:g} m"),) if config.altitude_control else ()
+    ug = ((("ug_los", "UAV-GP link, LoS"), ("ug", "UAV-GP link, NLoS")) if config.channel == "a2g"
+          else (("ug", "UAV-GP link"),))
+    return (("uav", "UAV (heading)"), *alt, ("dead", "dead UAV"), ("gp_cov", "GP covered"), ("gp", "GP not covered"),
+            *ug, ("uu", "UAV-UAV link"), ("nfz", "no-fly zone"), ("bat", "battery, dBm"))
+
+
+def altitude_scale(alt_m: np.ndarray, config: RelayConfig) -> np.ndarray:
+    """Marker radius factor per UAV (ALT_SCALE over [alt_min_m, alt_max_m]); 1 at fixed altitude."""
+    alt_m = np.asarray(alt_m, np.float64)
+    if not config.altitude_control:
+        return np.ones_like(alt_m)
+    frac = np.clip((alt_m - config.alt_min_m) / (config.alt_max_m - config.alt_min_m), 0.0, 1.0)
+    return ALT_SCALE[0] + frac * (ALT_SCALE[1] - ALT_SCALE[0])
 
 
 def text_width(text: str, scale: float = 1.0) -> int:
@@ -88,11 +120,11 @@ def fit_font(texts, width: float, scale: float) -> float:
 
 class TileLayout:
     """Where things go in a `size` x `size` tile: header (title + metrics), map square,
-    visit scale and UAV names right of it, legend under it. Lengths scale with the tile;
-    fonts too, but never below MIN_FONT where they fit (small tiles get a 2-line metrics
-    header and a 3-column legend)."""
+    visit scale and UAV names right of it, legend (`legend(config)`'s entries) under it.
+    Lengths scale with the tile; fonts too, but never below MIN_FONT where they fit (small
+    tiles get a 2-line metrics header and a 3-column legend)."""
 
-    def __init__(self, size: int) -> None:
+    def __init__(self, size: int, legend: tuple[tuple[str, str], ...]) -> None:
         if not 120 <= size <= 4096:
             raise ValueError(f"tile size must be in [120, 4096] pixels, got {size}")
         S = self.size = int(size)
@@ -107,9 +139,11 @@ class TileLayout:
         for _ in self.metrics_lines:
             self.baselines.append(self.baselines[-1] + 0.8 * cap(self.title_font) + cap(self.metrics_font))
         self.header_px = round(self.baselines[-1] + 0.9 * cap(self.metrics_font))
-        self.legend_cols = 4 if fit_font([t for _, t in LEGEND], width / 4 - 0.07 * S, 0.42 * S / 720) >= MIN_FONT else 3
-        self.legend_font = fit_font([t for _, t in LEGEND], width / self.legend_cols - 0.07 * S, 0.42 * S / 720)
-        rows = math.ceil(len(LEGEND) / self.legend_cols)
+        self.legend = legend
+        texts = [t for _, t in legend]
+        self.legend_cols = 4 if fit_font(texts, width / 4 - 0.07 * S, 0.42 * S / 720) >= MIN_FONT else 3
+        self.legend_font = fit_font(texts, width / self.legend_cols - 0.07 * S, 0.42 * S / 720)
+        rows = math.ceil(len(legend) / self.legend_cols)
         self.legend_row_px = max(0.035 * S, 1.9 * cap(self.legend_font))
         self.legend_px = round(rows * self.legend_row_px + pad)
         self.map_px = min(S - self.header_px - self.legend_px, round(0.86 * S))
@@ -153,6 +187,11 @@ def dart(centre: np.ndarray, heading: np.ndarray, r: float) -> np.ndarray:
 def draw_cross(img, c: np.ndarray, r: float, colour, thickness: int) -> None:
     for d in (np.array([r, r]), np.array([r, -r])):
         cv2.line(img, tuple(fixed_point(c - d)), tuple(fixed_point(c + d)), colour, thickness, AA, SHIFT)
+
+
+def link_segments(p0: np.ndarray, p1: np.ndarray, solid: bool, dash: float, gap: float) -> np.ndarray:
+    """Strokes (S, 2, 2) of a link p0 -> p1: the whole segment, or its dashes."""
+    return np.stack([p0, p1])[None] if solid else dash_segments(p0, p1, dash, gap)
 
 
 def dash_segments(p0: np.ndarray, p1: np.ndarray, dash: float, gap: float) -> np.ndarray:

@@ -8,10 +8,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from tirelay.spec import state_segments
 from tirelay.types import StepResult
 
-FRAME_KEYS = ("t", "uav_pos", "alive", "battery_frac", "power_dbm", "gp_pos", "covered", "p_ug",
-              "p_uu", "link_ug", "link_uu", "nfz", "nfz_count", "explore", "reward", "coverage",
+FRAME_KEYS = ("t", "uav_pos", "uav_alt", "alive", "battery_frac", "power_dbm", "gp_pos", "covered", "p_ug",
+              "p_uu", "link_ug", "link_uu", "los_ug", "nfz", "nfz_count", "explore", "reward", "coverage",
               "connectivity", "energy_mah", "done")
 
 
@@ -22,7 +23,9 @@ class Recorder:
     each `step()`'s result. A frame
     shows the world after the step; for a world that finished in that step it shows the
     episode's last state (taken from `final_state`), not the new episode's first.
-    `frames[k][name]` is a numpy array with a leading (len(worlds),) axis.
+    `frames[k][name]` is a numpy array with a leading (len(worlds),) axis; `uav_alt` is in
+    metres (uav_altitude_m throughout at fixed altitude), `los_ug` the step's LoS flags
+    (all False in the reset frame, which has no links).
     """
 
     def __init__(self, env, worlds: list[int] | None = None) -> None:
@@ -41,7 +44,7 @@ class Recorder:
 
     def capture(self, result) -> None:
         env, c = self.env, self.config
-        N, M, K = c.n_uavs, c.n_ground, c.k_max
+        N, M = c.n_uavs, c.n_ground
         is_step = isinstance(result, StepResult)
         state = self._pick(result.state if is_step else result)
         frame: dict[str, np.ndarray] = {}
@@ -54,7 +57,8 @@ class Recorder:
                          connectivity=self._pick(info["connectivity"]), energy_mah=self._pick(info["energy_mah"]),
                          power_dbm=self._pick(info["power_dbm"]), covered=self._pick(info["covered"]),
                          p_ug=self._pick(info["p_ug"]), p_uu=self._pick(info["p_uu"]),
-                         link_ug=self._pick(info["link_ug"]), link_uu=self._pick(info["link_uu"]), done=done)
+                         link_ug=self._pick(info["link_ug"]), link_uu=self._pick(info["link_uu"]),
+                         los_ug=self._pick(info["los_ug"]), done=done)
         else:
             n = len(self.worlds)
             frame.update(reward=np.zeros(n, np.float32), coverage=np.zeros(n, np.float32),
@@ -62,21 +66,30 @@ class Recorder:
                          power_dbm=self._pick(env.power_dbm), covered=np.zeros((n, M), bool),
                          p_ug=np.zeros((n, N, M), np.float32), p_uu=np.zeros((n, N, N), np.float32),
                          link_ug=np.zeros((n, N, M), bool), link_uu=np.zeros((n, N, N), bool),
-                         done=np.zeros(n, bool))
-        # unpack the global state (layout: docs/model-notes.md)
-        o = 0
-        frame["uav_pos"] = state[:, o:o + 2 * N].reshape(-1, N, 2); o += 2 * N
-        frame["gp_pos"] = state[:, o:o + 2 * M].reshape(-1, M, 2); o += 2 * M
-        frame["nfz"] = state[:, o:o + 3 * K].reshape(-1, K, 3); o += 3 * K
-        o += M  # covered flags (taken from info above)
-        frame["battery_frac"] = state[:, o:o + N]; o += N
-        frame["alive"] = state[:, o:o + N] > 0.5; o += N
-        frame["nfz_count"] = (state[:, o:o + K] > 0.5).sum(1).astype(np.int32); o += K
-        frame["t"] = np.rint(state[:, o] * c.max_steps).astype(np.int32)
+                         los_ug=np.zeros((n, N, M), bool), done=np.zeros(n, bool))
+        frame.update(self._unpack_state(state))
         frame["explore"] = self._pick(env.explore)
         if is_step and self.frames:
             self._final_explore(frame, self.frames[-1])
         self.frames.append(frame)
+
+    def _unpack_state(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        """The frame's parts of the global state (V, state_dim), read by its named segments
+        (tirelay.spec) rather than by offsets of our own; its covered flags come from info."""
+        c, segments = self.config, state_segments(self.config)
+
+        def part(name: str) -> np.ndarray:  # (V, count, width)
+            s = segments[name]
+            return state[:, s.slice].reshape(len(state), s.count, s.width)
+
+        if c.altitude_control:  # the state holds (h - alt_min) / (alt_max - alt_min)
+            alt = c.alt_min_m + part("uav_alt")[..., 0].astype(np.float64) * (c.alt_max_m - c.alt_min_m)
+        else:
+            alt = np.full((len(state), c.n_uavs), c.uav_altitude_m)
+        return {"uav_pos": part("uav_pos"), "uav_alt": alt.astype(np.float32), "gp_pos": part("gp_pos"),
+                "nfz": part("nfz"), "battery_frac": part("battery")[..., 0], "alive": part("alive")[..., 0] > 0.5,
+                "nfz_count": (part("nfz_present")[..., 0] > 0.5).sum(1).astype(np.int32),
+                "t": np.rint(part("time")[:, 0, 0] * c.max_steps).astype(np.int32)}
 
     def _final_explore(self, frame: dict, prev: dict) -> None:
         """A finished world's grid is already cleared by autoreset; rebuild its last one:

@@ -16,7 +16,9 @@ zones as translucent red discs; GPs as squares (gold: covered, hollow: not) with
 UAVs as darts pointing along their last motion, in per-UAV colours, with trails, a
 battery bar and the transmit power; established UAV-GP links as purple and UAV-UAV links
 as green dashed lines whose opacity is the link probability; dead UAVs as grey crosses;
-a legend, a visit-count scale and the UAV colours.
+a legend, a visit-count scale and the UAV colours. With altitude_mode="action" a UAV's
+dart grows with its altitude (parts.ALT_SCALE) and its label adds the altitude in metres;
+with channel="a2g" line-of-sight UAV-GP links are solid and NLoS ones dashed.
 
 Speed: the map background (explore shading with the zones blended in) is kept per world
 and episode and only the cells whose count changed are redrawn; links are drawn as
@@ -34,11 +36,11 @@ import cv2
 import numpy as np
 
 from tirelay.config import RelayConfig
-from tirelay.render.parts import (AA, DEAD_BGR, GP_COVERED_BGR, GP_EDGE_BGR, GP_TRAIL_BGR, HEADER_BG, LEGEND,
+from tirelay.render.parts import (AA, ALT_SCALE, DEAD_BGR, GP_COVERED_BGR, GP_EDGE_BGR, GP_TRAIL_BGR, HEADER_BG,
                                   LINK_UG_BGR, LINK_UU_BGR, NFZ_BGR, NFZ_FILL_ALPHA, ONE, PAGE_BG, SHIFT,
-                                  VISIT_HIGH_BGR, VISIT_LOW_BGR, Derived, TileLayout, blend_mask, dart,
-                                  dash_segments, draw_cross, fixed_point, grid_shape, put_text, stack_frames,
-                                  text_width, uav_colour)
+                                  VISIT_HIGH_BGR, VISIT_LOW_BGR, Derived, TileLayout, altitude_scale, blend_mask,
+                                  dart, draw_cross, fixed_point, grid_shape, legend, link_segments,
+                                  put_text, stack_frames, text_width, uav_colour)
 
 __all__ = ["Renderer", "DEAD_BGR", "LINK_UG_BGR", "LINK_UU_BGR", "uav_colour"]
 
@@ -53,7 +55,7 @@ class Renderer:
 
     def __init__(self, frames, config: RelayConfig, size: int = 720, trail_steps: int = 40,
                  world_ids: list[int] | None = None) -> None:
-        self.a = a = stack_frames(frames)
+        self.a = a = stack_frames(frames, config)
         self.config = config
         self.T, self.V = a["t"].shape
         self.N, self.M = a["uav_pos"].shape[2], a["gp_pos"].shape[2]
@@ -65,7 +67,7 @@ class Renderer:
         self.world_ids = list(range(self.V)) if world_ids is None else [int(w) for w in world_ids]
         if len(self.world_ids) != self.V:
             raise ValueError(f"world_ids names {len(self.world_ids)} worlds but the frames hold {self.V}")
-        self.L = L = TileLayout(int(size))
+        self.L = L = TileLayout(int(size), legend(config))
         self.trail_steps = int(trail_steps)
         self.d = Derived(a, config)
         self.C = a["explore"].shape[-1]
@@ -150,7 +152,7 @@ class Renderer:
         f, fl = L.legend_font, L.label_font
         cols, rh = L.legend_cols, L.legend_row_px
         cw = (S - 2 * x0) / cols
-        for n, (kind, text) in enumerate(LEGEND):
+        for n, (kind, text) in enumerate(L.legend):
             c = np.array([x0 + (n % cols) * cw + 0.03 * S, y0 + m + (n // cols + 0.6) * rh])
             self._legend_icon(img, kind, c, 0.016 * S)
             put_text(img, text, (c[0] + 0.03 * S, c[1] + 11 * f), f)
@@ -189,9 +191,14 @@ class Renderer:
             fill = GP_COVERED_BGR if kind == "gp_cov" else (255, 255, 255)
             cv2.rectangle(img, tuple(fixed_point(c - h)), tuple(fixed_point(c + h)), fill, -1, AA, SHIFT)
             cv2.rectangle(img, tuple(fixed_point(c - h)), tuple(fixed_point(c + h)), GP_EDGE_BGR, 1, AA, SHIFT)
-        elif kind in ("ug", "uu"):
-            segs = dash_segments(c - [1.2 * r, 0], c + [1.2 * r, 0], 0.6 * r, 0.4 * r)
-            cv2.polylines(img, list(fixed_point(segs)), False, LINK_UG_BGR if kind == "ug" else LINK_UU_BGR, t, AA, SHIFT)
+        elif kind in ("ug", "ug_los", "uu"):
+            segs = link_segments(c - [1.2 * r, 0], c + [1.2 * r, 0], kind == "ug_los", 0.6 * r, 0.4 * r)
+            cv2.polylines(img, list(fixed_point(segs)), False, LINK_UU_BGR if kind == "uu" else LINK_UG_BGR, t, AA, SHIFT)
+        elif kind == "alt":  # the lowest and the highest UAV's dart, side by side
+            for scale, dx in ((ALT_SCALE[0], -0.75), (ALT_SCALE[1], 0.45)):
+                pts = fixed_point(dart(c + [dx * r, 0.15 * r], np.array([0.0, -1.0]), 0.8 * scale * r))
+                cv2.fillPoly(img, [pts], uav_colour(0), AA, SHIFT)
+                cv2.polylines(img, [pts], True, GP_EDGE_BGR, 1, AA, SHIFT)
         elif kind == "nfz":
             roi = img[int(c[1] - r) - 1:int(c[1] + r) + 2, int(c[0] - r) - 1:int(c[0] + r) + 2]
             mask = np.zeros(roi.shape[:2], np.uint8)
@@ -278,14 +285,17 @@ class Renderer:
         off = np.array([L.map_x0, L.map_y0])
         dash, gap = L.unit(0.016, 4), L.unit(0.011, 3)
         t = max(2, round(0.0028 * L.size))
+        # a solid line for a UAV-GP link in line of sight, only where the channel has NLoS ones
+        los_ug = a["los_ug"][k, v] if self.config.channel == "a2g" else np.zeros_like(a["los_ug"][k, v])
+        no_los = np.zeros((self.N, self.N), bool)
         # UAV-UAV links last: fewer, and the relay backbone should not hide under GP links
-        for pairs, probs, ends, colour in ((ug, a["p_ug"][k, v], self.gp_px, LINK_UG_BGR),
-                                          (uu, a["p_uu"][k, v], self.uav_px, LINK_UU_BGR)):
+        for pairs, probs, solid, ends, colour in ((ug, a["p_ug"][k, v], los_ug, self.gp_px, LINK_UG_BGR),
+                                                 (uu, a["p_uu"][k, v], no_los, self.uav_px, LINK_UU_BGR)):
             if len(pairs) == 0:
                 continue
             mask = np.zeros((m, m), np.uint8)  # alpha of this link kind, blended once
             for i, j in pairs:
-                segs = dash_segments(self.uav_px[k, v, i] - off, ends[k, v, j] - off, dash, gap)
+                segs = link_segments(self.uav_px[k, v, i] - off, ends[k, v, j] - off, solid[i, j], dash, gap)
                 level = int(round(255 * float(np.clip(probs[i, j], 0.0, 1.0))))
                 if len(segs) and level:
                     cv2.polylines(mask, list(fixed_point(segs)), False, level, t, AA, SHIFT)
@@ -302,13 +312,15 @@ class Renderer:
 
     def _draw_uavs(self, img, k: int, v: int) -> None:
         a, L = self.a, self.L
-        r = L.unit(0.021, 5)
+        alt = a["uav_alt"][k, v]
+        r_dead = L.unit(0.021, 5)  # a lost UAV's cross is on the ground: no altitude scaling
+        radii = [L.unit(0.021 * s, 5) for s in altitude_scale(alt, self.config)]  # >= 5 px: visible
         bw, bh = L.unit(0.05, 8), L.unit(0.008, 3)
         f = L.label_font
         for i in range(self.N):
-            c = self.uav_px[k, v, i]
+            c, r = self.uav_px[k, v, i], float(radii[i])
             if not a["alive"][k, v, i]:
-                draw_cross(img, c, 0.6 * r, DEAD_BGR, max(2, round(0.004 * L.size)))
+                draw_cross(img, c, 0.6 * r_dead, DEAD_BGR, max(2, round(0.004 * L.size)))
                 continue
             pts = fixed_point(dart(c, self.d.heading[k, v, i], r))
             cv2.fillPoly(img, [pts], uav_colour(i), AA, SHIFT)
@@ -320,7 +332,8 @@ class Renderer:
             if frac > 0:
                 cv2.rectangle(img, tuple(fixed_point(b0)), tuple(fixed_point(b0 + [bw * frac, bh])), full, -1, AA, SHIFT)
             cv2.rectangle(img, tuple(fixed_point(b0)), tuple(fixed_point(b0 + [bw, bh])), GP_EDGE_BGR, 1, AA, SHIFT)
-            put_text(img, f"{a['power_dbm'][k, v, i]:.0f}dBm", c + [1.1 * r, 1.0 * r], f)
+            label = f"{a['power_dbm'][k, v, i]:.0f}dBm" + (f" {alt[i]:.0f}m" if self.config.altitude_control else "")
+            put_text(img, label, c + [1.1 * r, 1.0 * r], f)
 
     def _draw_header(self, img, k: int, v: int) -> None:
         a, d, L = self.a, self.d, self.L
