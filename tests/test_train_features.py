@@ -40,6 +40,8 @@ def test_the_docs_layout_tables_are_the_specs():
     notes = (Path(__file__).resolve().parents[1] / "docs" / "model-notes.md").read_text()
     assert layout_table(obs_segments(RelayConfig())) in notes
     assert layout_table(state_segments(RelayConfig())) in notes
+    altitude = RelayConfig(altitude_mode="action")
+    assert layout_table(obs_segments(altitude)) in notes and layout_table(state_segments(altitude)) in notes
 
 
 def test_observation_segments_hold_what_they_name():
