@@ -50,7 +50,7 @@ def test_non_finite_action_names_world_and_agent(env):
 
 
 def test_wrong_action_shape_is_rejected(env):
-    with pytest.raises(ValueError, match=r"shape \(W, N, 3\) = \(4, 3, 3\)"):
+    with pytest.raises(ValueError, match=r"shape \(W, N, A\) = \(4, 3, 3\)"):
         env.step(torch.zeros(4, 3))
 
 

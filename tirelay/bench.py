@@ -30,7 +30,7 @@ def machine_description() -> dict:
 
 def fixed_actions(config: RelayConfig, worlds: int, seed: int = 0) -> torch.Tensor:
     gen = torch.Generator().manual_seed(seed)
-    u = torch.rand((worlds, config.n_uavs, 3), generator=gen)
+    u = torch.rand((worlds, config.n_uavs, config.act_dim), generator=gen)
     low, high = torch.tensor(config.action_low), torch.tensor(config.action_high)
     return low + u * (high - low)
 

@@ -40,7 +40,7 @@ def joint_observation_space(config: RelayConfig) -> gym.spaces.Box:
 
 
 def joint_action_space(config: RelayConfig) -> gym.spaces.Box:
-    """All UAVs' actions: Box (N, 3) float32, row i = (a_x, a_y, a_p) of UAV i."""
+    """All UAVs' actions: Box (N, act_dim) float32, row i = (a_x, a_y, a_p[, a_z]) of UAV i."""
     return batch_space(uav_action_space(config), config.n_uavs)
 
 
@@ -48,7 +48,8 @@ class RelayGymEnv(gym.Env):
     """One relay world as a Gymnasium env with a joint action.
 
     observation: (N, obs_dim) float32 in [-1, 1] (a dead UAV's row is zeros);
-    action: (N, 3) float32, (a_x, a_y, a_p) per UAV in the config's bounds (clipped);
+    action: (N, A) float32, (a_x, a_y, a_p) per UAV in the config's bounds (clipped), and a_z with
+    altitude_mode="action" (A = config.act_dim);
     reward: the team reward (float); terminated: every UAV is dead; truncated: max_steps.
     info: this step's metrics (INFO_DOC, Python scalars); at an episode's end also its
     totals (`episode_return`, `episode_length`, `episode_<term>`, `episode_coverage`, ...).
@@ -67,7 +68,7 @@ class RelayGymEnv(gym.Env):
         self.config = cfg = self._sim.config
         self.observation_space = joint_observation_space(cfg)
         self.action_space = joint_action_space(cfg)
-        self._actions = np.zeros((1, cfg.n_uavs, 3), dtype=np.float32)
+        self._actions = np.zeros((1, *self.action_space.shape), dtype=np.float32)
         self._actions_t = torch.from_numpy(self._actions)  # shares memory with _actions
         self._res = None
         self._v: dict[str, np.ndarray] = {}
@@ -91,7 +92,7 @@ class RelayGymEnv(gym.Env):
         return obs[0].numpy().copy(), {}
 
     def step(self, action):
-        """One step with `action` (N, 3): (obs, reward, terminated, truncated, info)."""
+        """One step with `action` (N, A): (obs, reward, terminated, truncated, info)."""
         self._actions[0] = as_actions(action, self._actions.shape[1:])
         res = self._sim.step(self._actions_t)
         if self._view is not None:
@@ -124,7 +125,7 @@ class RelayVectorEnv(VectorEnv):
     """`num_envs` relay worlds stepped together (one RelayEnv), same-step autoreset.
 
     reset(seed=s) seeds world i with s + i (or takes a list of num_envs seeds), so world i
-    replays `RelayGymEnv.reset(seed=s + i)`. step(actions (num_envs, N, 3), NumPy or torch)
+    replays `RelayGymEnv.reset(seed=s + i)`. step(actions (num_envs, N, A), NumPy or torch)
     returns NumPy arrays: obs (num_envs, N, obs_dim) float32, rewards (num_envs,) float64,
     terminations (num_envs,) bool (every UAV dead), truncations (num_envs,) bool, infos.
     infos follow Gymnasium's same-step convention: per-world metric arrays with `_key` masks
@@ -187,7 +188,7 @@ class RelayVectorEnv(VectorEnv):
         return seeds
 
     def step(self, actions):
-        """Step every world with `actions` (num_envs, N, 3): (obs, rewards, terminations, truncations, infos)."""
+        """Step every world with `actions` (num_envs, N, A): (obs, rewards, terminations, truncations, infos)."""
         if not isinstance(actions, torch.Tensor):
             actions = torch.from_numpy(as_actions(actions, self.action_space.shape, "actions"))
         res = self._sim.step(actions)

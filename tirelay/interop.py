@@ -23,7 +23,7 @@ def uav_observation_space(config: RelayConfig) -> spaces.Box:
 
 
 def uav_action_space(config: RelayConfig) -> spaces.Box:
-    """One UAV's action (a_x, a_y, a_p) in the paper's units: Box(action_low, action_high), (3,)."""
+    """One UAV's action (a_x, a_y, a_p[, a_z]) in the paper's units: Box(action_low, action_high), (act_dim,)."""
     low = np.array(config.action_low, dtype=np.float32)
     high = np.array(config.action_high, dtype=np.float32)
     return spaces.Box(low, high, dtype=np.float32)
@@ -38,7 +38,7 @@ def as_actions(actions, shape: tuple[int, ...], what: str = "action") -> np.ndar
     """`actions` (array-like or CPU tensor) as float32 of exactly `shape`; no broadcasting."""
     a = np.asarray(actions, dtype=np.float32)
     if a.shape != shape:
-        raise ValueError(f"{what} must have shape {shape} (a_x, a_y, a_p per UAV), got {a.shape}")
+        raise ValueError(f"{what} must have shape {shape} (a_x, a_y, a_p[, a_z] per UAV), got {a.shape}")
     return a
 
 

@@ -28,8 +28,8 @@ from tirelay.render.live import DEFAULT_SIZE, RENDER_FPS, LiveView, check_render
 class RelayParallelEnv(ParallelEnv):
     """One relay world; agents "uav_0" .. "uav_{N-1}" act simultaneously.
 
-    observation(agent): (obs_dim,) float32 in [-1, 1]; action(agent): (3,) float32
-    (a_x, a_y, a_p) in the config's bounds (clipped); reward: the team reward, the same for
+    observation(agent): (obs_dim,) float32 in [-1, 1]; action(agent): (act_dim,) float32
+    (a_x, a_y, a_p[, a_z]) in the config's bounds (clipped); reward: the team reward, the same for
     every agent; state(): (state_dim,) float32 in [0, 1].
     A UAV whose battery empties (or that is lost in "destroy" mode) is terminated in that
     step and leaves `agents` for the rest of the episode. The episode ends when no UAV is
@@ -66,7 +66,7 @@ class RelayParallelEnv(ParallelEnv):
         self.observation_spaces = {a: uav_observation_space(cfg) for a in self.possible_agents}
         self.action_spaces = {a: uav_action_space(cfg) for a in self.possible_agents}
         self.state_space = state_space(cfg)
-        self._actions = np.zeros((1, cfg.n_uavs, 3), dtype=np.float32)
+        self._actions = np.zeros((1, cfg.n_uavs, cfg.act_dim), dtype=np.float32)
         self._actions_t = torch.from_numpy(self._actions)  # shares memory with _actions
         self._first_seed = seed
         self._seeded = False  # has the simulator been given a seed by a reset?
@@ -101,7 +101,7 @@ class RelayParallelEnv(ParallelEnv):
                 {a: {} for a in self.agents})
 
     def step(self, actions: dict[str, Any]):
-        """Step with {agent: (3,) action}; live agents left out get a zero action.
+        """Step with {agent: (act_dim,) action}; live agents left out get a zero action.
 
         Returns dicts over the agents alive before the step: (obs, rewards, terminations,
         truncations, infos)."""
@@ -113,7 +113,7 @@ class RelayParallelEnv(ParallelEnv):
             if i is None:
                 raise KeyError(f"unknown agent {agent!r}; agents are {self.possible_agents}")
             if agent in self.agents:  # a gone agent's action is ignored (the world ignores it too)
-                self._actions[0, i] = as_actions(action, (3,), f"action of {agent}")
+                self._actions[0, i] = as_actions(action, (self.config.act_dim,), f"action of {agent}")
         res = self._sim.step(self._actions_t)
         if self._view is not None:
             self._view.step(res)

@@ -9,7 +9,7 @@ in the multi-agent layout TorchRL's MARL tutorials and BenchMARL use: one agent 
 (default "agents") of N UAVs with its own entries, beside the global state:
 
     ("agents", "observation")  (W, N, obs_dim)  float32 in [-1, 1]   (a lost UAV's row is 0)
-    ("agents", "action")       (W, N, 3)        (a_x, a_y, a_p) in the config's box
+    ("agents", "action")       (W, N, A)        (a_x, a_y, a_p[, a_z]) in the config's box, A = act_dim
     ("agents", "reward")       (W, N, 1)        the team reward, the same for every UAV
     ("agents", "done" | "terminated" | "truncated")  (W, N, 1) bool: the world's episode end
     "state"                    (W, state_dim)   float32 in [0, 1], for centralised critics
@@ -62,14 +62,14 @@ class RelayTorchRLEnv(EnvBase):
 
     # ------------------------------------------------------------------ specs
     def _make_specs(self, W: int, N: int, cfg: RelayConfig) -> None:
-        g = self.group
-        low = torch.tensor(cfg.action_low, dtype=torch.float32).expand(W, N, 3)
-        high = torch.tensor(cfg.action_high, dtype=torch.float32).expand(W, N, 3)
+        g, A = self.group, cfg.act_dim
+        low = torch.tensor(cfg.action_low, dtype=torch.float32).expand(W, N, A)
+        high = torch.tensor(cfg.action_high, dtype=torch.float32).expand(W, N, A)
         self.observation_spec = Composite({
             g: Composite({"observation": Bounded(-1.0, 1.0, (W, N, cfg.obs_dim), dtype=torch.float32)},
                          shape=(W, N)),
             "state": Bounded(0.0, 1.0, (W, cfg.state_dim), dtype=torch.float32)}, shape=(W,))
-        self.action_spec = Composite({g: Composite({"action": Bounded(low, high, (W, N, 3), dtype=torch.float32)},
+        self.action_spec = Composite({g: Composite({"action": Bounded(low, high, (W, N, A), dtype=torch.float32)},
                                                    shape=(W, N))}, shape=(W,))
         self.reward_spec = Composite({g: Composite({"reward": Unbounded((W, N, 1), dtype=torch.float32)},
                                                    shape=(W, N))}, shape=(W,))

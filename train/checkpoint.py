@@ -3,7 +3,7 @@
 A checkpoint holds the env and train configs, every replica's parameters, optimiser
 state, value normaliser, random generators, counters and the simulator's state buffers,
 so `--resume` continues a killed run exactly. `load_policy` turns one replica's actor
-into a `policy(env) -> (W, N, 3)` action function for evaluation and rendering.
+into a `policy(env) -> (W, N, A)` action function for evaluation and rendering.
 """
 
 from __future__ import annotations
@@ -86,7 +86,8 @@ def current_obs(env) -> torch.Tensor:
 
 
 class TrainedPolicy:
-    """One replica's actors as a policy: `policy(env)` -> (W, N, 3) float32 actions in env units.
+    """One replica's actors as a policy: `policy(env)` -> (W, N, A) float32 actions in env units
+    (A = config.act_dim).
 
     Deterministic: the Gaussian means; otherwise samples (from its own generator). Only the
     observation is used (decentralised execution), so it runs with any NFZ count."""
@@ -99,6 +100,10 @@ class TrainedPolicy:
 
     def _check(self, env) -> None:
         c = env.config
+        if c.altitude_mode != self.config.altitude_mode:
+            raise ValueError(f"policy was trained with altitude_mode={self.config.altitude_mode!r} "
+                             f"({self.config.act_dim} action components); env has altitude_mode={c.altitude_mode!r} "
+                             f"({c.act_dim})")
         if hasattr(self.actor, "for_env"):  # a set actor runs at any size: read this env's layout
             if (c.n_uavs, c.obs_dim) != (self.actor.n_agents, self.actor.obs_dim):
                 self.actor.for_env(c)
@@ -118,7 +123,7 @@ class TrainedPolicy:
         x = obs.transpose(0, 1)  # (N, W, D): member i (independent) or agent-major rows (shared)
         x = x.reshape(N, W, D) if not self.actor.shared else x.reshape(1, N * W, D)
         # every actor kind (MAPPO's Gaussian, MADDPG's, MASAC's) has mean() and sample()
-        a = (self.actor.mean(x) if self.deterministic else self.actor.sample(x, self.gen)).view(N, W, 3)
+        a = (self.actor.mean(x) if self.deterministic else self.actor.sample(x, self.gen)).view(N, W, -1)
         low = torch.tensor(env.config.action_low)
         span = torch.tensor(env.config.action_high) - low
         act = (low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * span).transpose(0, 1)
@@ -152,7 +157,7 @@ def replica_actor(payload: dict, replica: int) -> Actor:
 def load_policy(path: str | Path, replica: int = 0, deterministic: bool = True,
                 seed: int = 0) -> tuple[TrainedPolicy, RelayConfig]:
     """(policy, env config it was trained on) from a checkpoint file or run folder.
-    `policy(env)` returns (W, N, 3) actions in env units for the env's current observations."""
+    `policy(env)` returns (W, N, A) actions in env units for the env's current observations."""
     payload = load_checkpoint(path)
     env_cfg, _ = configs_of(payload)
     return TrainedPolicy(replica_actor(payload, replica), env_cfg, deterministic, seed), env_cfg

@@ -102,7 +102,7 @@ class TrainConfig:
     activation: str = "tanh"
     """Hidden activation: 'tanh' or 'relu'."""
     log_std_init: float = -0.5
-    """Initial log standard deviation of the Gaussian actors, in the normalised action space [-1, 1]^3."""
+    """Initial log standard deviation of the Gaussian actors, in the normalised action space [-1, 1]^act_dim."""
     encoder: str = "mlp"
     """Network over the inputs: 'mlp' (fixed-size flat input) or 'set' (permutation-invariant: per-entity
     embeddings of GPs, other UAVs and zones, mean+max pooled; one actor shared by all UAVs, no agent id,
@@ -172,7 +172,8 @@ class TrainConfig:
     alpha_init: float = 0.1
     """Initial entropy temperature α of every UAV (masac)."""
     target_entropy: float = -3.0
-    """Entropy each UAV's policy is steered to, in nats on the normalised action box (masac; -act_dim)."""
+    """Entropy each UAV's policy is steered to, in nats on the normalised action box (masac). SAC's usual
+    -act_dim: -3, or -4 for the 4-D action of altitude_mode='action' (set it; it does not follow the env)."""
     noise_std: float = 0.5
     """Initial std of the Gaussian exploration noise on the normalised actions (maddpg)."""
     noise_std_end: float = 0.1

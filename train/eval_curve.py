@@ -27,22 +27,23 @@ class EvalCurve:
         from tirelay.env import RelayEnv
 
         cfg, S, N, We = learner.env_config, learner.tc.seeds, learner.env_config.n_uavs, self.worlds
+        A = cfg.act_dim
         env = RelayEnv(cfg, S * We, seed=[CURVE_SEED] * S)  # replica s's block: the same worlds for all
         actor = learner.actor
         low = torch.tensor(cfg.action_low)
         span = torch.tensor(cfg.action_high) - low
-        act = torch.zeros(S * We, N, 3)
+        act = torch.zeros(S * We, N, A)
         finished = torch.zeros(S * We, dtype=torch.bool)
         sums = {k: torch.zeros(S * We) for k in CURVE_COLUMNS}
         keys = {"eval_return": "episode_return", "eval_coverage": "episode_coverage",
                 "eval_connectivity": "episode_connectivity"}
         for _ in range(cfg.max_steps):
             obs = env.obs.view(S, We, N, -1).transpose(1, 2).reshape(actor.pop, -1, env.obs_dim)
-            a = actor.mean(obs).view(S, N, We, 3).clamp(-1.0, 1.0)
-            scaled = (low + (a + 1.0) * 0.5 * span).transpose(1, 2)  # (S, We, N, 3)
+            a = actor.mean(obs).view(S, N, We, A).clamp(-1.0, 1.0)
+            scaled = (low + (a + 1.0) * 0.5 * span).transpose(1, 2)  # (S, We, N, A)
             if getattr(actor, "shield", False):
                 scaled = shield_moves(env.obs.view(S, We, N, -1), scaled, cfg)
-            act.view(S, We, N, 3).copy_(scaled)
+            act.view(S, We, N, A).copy_(scaled)
             info = env.step(act).info
             first = info["done"] & ~finished
             for col, key in keys.items():

@@ -1,8 +1,8 @@
 """Mix-Greedy exploration (the paper's Algorithm 1, lines 7-11) in the normalised action box.
 
 With probability ε a UAV's action is replaced by a uniform draw from the action box
-[-1, 1]^3 (its density there is 1/8). How the PPO update treats those actions is the
-`eps_correction` choice (docs/training.md):
+[-1, 1]^A, A = act_dim (its density there is 2^-A: 1/8 for the 3-D action). How the PPO
+update treats those actions is the `eps_correction` choice (docs/training.md):
 
 - none:    as if drawn from π (the paper): ratio π_θ(a) / π_old(a).
 - mixture: the behaviour density b = ε·U + (1-ε)·π_old. The off-policy ratio
@@ -19,12 +19,10 @@ import math
 
 import torch
 
-LOG_UNIFORM = -3 * math.log(2.0)  # log density of U([-1, 1]^3)
-
 
 def replace_actions(actions: torch.Tensor, coin: torch.Tensor, uniform01: torch.Tensor,
                     eps: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """actions (..., 3) from π; coin (...) and uniform01 (..., 3) are U[0, 1) draws.
+    """actions (..., A) from π; coin (...) and uniform01 (..., A) are U[0, 1) draws.
     Returns (actions with each replaced by a uniform box draw where coin < ε, replaced mask)."""
     replaced = coin < eps
     return torch.where(replaced[..., None], uniform01 * 2.0 - 1.0, actions), replaced
@@ -35,9 +33,10 @@ def in_box(actions: torch.Tensor) -> torch.Tensor:
 
 
 def behaviour_log_prob(logp_pi: torch.Tensor, actions: torch.Tensor, eps: torch.Tensor | float) -> torch.Tensor:
-    """log(ε·U(a) + (1-ε)·π(a)) for (...) policy log-densities and (..., 3) actions;
-    U is 1/8 inside the box and 0 outside (π's samples may leave the box before clipping)."""
+    """log(ε·U(a) + (1-ε)·π(a)) for (...) policy log-densities and (..., A) actions;
+    U is 2^-A inside the box and 0 outside (π's samples may leave the box before clipping)."""
     eps = torch.as_tensor(eps, dtype=logp_pi.dtype)
-    log_u = torch.where(in_box(actions), torch.tensor(LOG_UNIFORM, dtype=logp_pi.dtype),
+    log_uniform = -actions.shape[-1] * math.log(2.0)
+    log_u = torch.where(in_box(actions), torch.tensor(log_uniform, dtype=logp_pi.dtype),
                         torch.tensor(-math.inf, dtype=logp_pi.dtype))
     return torch.logaddexp(torch.log(eps) + log_u, torch.log1p(-eps) + logp_pi)

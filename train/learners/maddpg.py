@@ -36,7 +36,8 @@ def noise_std(tc, world_steps: int) -> float:
 
 
 def make_actor(seeds: int, env_config, tc) -> TanhActor:
-    return TanhActor(seeds, env_config.n_uavs, env_config.obs_dim, tc.hidden, tc.layers, tc.activation)
+    return TanhActor(seeds, env_config.n_uavs, env_config.obs_dim, tc.hidden, tc.layers, tc.activation,
+                     env_config.act_dim)
 
 
 class MADDPG(OffPolicyLearner):
@@ -45,7 +46,7 @@ class MADDPG(OffPolicyLearner):
     def build(self) -> None:
         tc, S, N = self.tc, self.S, self.N
         self.actor = make_actor(S, self.env_config, tc)
-        self.critic = QCritic(S, 1, self.Ds, 3 * N, tc.hidden, tc.layers, tc.activation)
+        self.critic = QCritic(S, 1, self.Ds, self.A * N, tc.hidden, tc.layers, tc.activation)
         self.init_replicas(self.actor, self.critic)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
@@ -68,9 +69,9 @@ class MADDPG(OffPolicyLearner):
         return [(self.actor_opt, self.tc.pi_lr), (self.critic_opt, self.tc.q_lr)]
 
     def _policy(self, actor: TanhActor, obs: torch.Tensor) -> torch.Tensor:
-        """obs (S, B, N, D) -> deterministic actions (S, B, N, 3)."""
+        """obs (S, B, N, D) -> deterministic actions (S, B, N, A)."""
         S, B, N, D = obs.shape
-        return actor.mean(obs.transpose(1, 2).reshape(S * N, B, D)).view(S, N, B, 3).transpose(1, 2)
+        return actor.mean(obs.transpose(1, 2).reshape(S * N, B, D)).view(S, N, B, self.A).transpose(1, 2)
 
     @torch.no_grad()
     def td_targets(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -92,11 +93,11 @@ class MADDPG(OffPolicyLearner):
         gn_c = clip_grad_norm_per_member(list(self.critic.parameters()), tc.max_grad_norm)
         self.critic_opt.step()
 
-        # actor i's joint action: its own μ_i(o_i), the others' from the buffer -> (S, N*B, N*3)
-        mu = self._policy(self.actor, batch["obs"])  # (S, B, N, 3)
+        # actor i's joint action: its own μ_i(o_i), the others' from the buffer -> (S, N*B, N*A)
+        mu = self._policy(self.actor, batch["obs"])  # (S, B, N, A)
         own = self._eye.view(1, N, 1, N, 1)
-        joint = torch.where(own, mu[:, None], batch["action"][:, None])  # (S, N_i, B, N, 3)
-        joint = joint_action(joint, alive[:, None].expand(S, N, B, N)).reshape(S, N * B, 3 * N)
+        joint = torch.where(own, mu[:, None], batch["action"][:, None])  # (S, N_i, B, N, A)
+        joint = joint_action(joint, alive[:, None].expand(S, N, B, N)).reshape(S, N * B, self.A * N)
         states = state[:, None].expand(S, N, B, state.shape[-1]).reshape(S, N * B, -1)
         self.critic.requires_grad_(False)  # the actor step moves the actors only
         q_pi = self.critic(states, joint)[:, 0].view(S, N, B)

@@ -6,7 +6,7 @@ GAE, PPO epochs over minibatches). Every tensor has the replica first; replicas 
 only in batched matmuls and in losses that are sums of per-replica means, so replica s
 of a population trains exactly like a solo run with seed `seed + s`.
 
-Layouts (S replicas, N UAVs, T steps, Wr worlds per replica):
+Layouts (S replicas, N UAVs, T steps, Wr worlds per replica, A = act_dim action components):
     agent data  (S, N, T, Wr, ...)   obs, actions, log-densities, alive, replaced
     world data  (S, T, Wr, ...)      state, reward, done, truncated, episode totals
 The env's world w = s * Wr + j is world j of replica s (`tirelay.rng.world_seeds`).
@@ -41,7 +41,7 @@ class Batch(NamedTuple):
     """One iteration's training data, flat per population member (row p = member p)."""
 
     obs: torch.Tensor  # (P_a, B_a, obs_dim)
-    act: torch.Tensor  # (P_a, B_a, 3) normalised actions as taken
+    act: torch.Tensor  # (P_a, B_a, A) normalised actions as taken
     logp: torch.Tensor  # (P_a, B_a) log π_old(a)
     adv: torch.Tensor  # (P_a, B_a) normalised advantages
     mask: torch.Tensor  # (P_a, B_a) 1 where the sample enters the policy loss
@@ -57,14 +57,14 @@ class Rollout:
     T steps, Wr worlds per replica); filled in place by `MAPPO.collect`."""
 
     obs: torch.Tensor  # (S, N, T, Wr, obs_dim) what each UAV saw
-    act: torch.Tensor  # (S, N, T, Wr, 3) normalised actions as taken (after ε replacement)
+    act: torch.Tensor  # (S, N, T, Wr, A) normalised actions as taken (after ε replacement)
     logp: torch.Tensor  # (S, N, T, Wr) log π_old(a)
     logb: torch.Tensor  # (S, N, T, Wr) log of the behaviour density (eps_correction 'mixture')
     alive: torch.Tensor  # (S, N, T, Wr) bool: the UAV acted in this step
     replaced: torch.Tensor  # (S, N, T, Wr) bool: its action was a uniform box draw
-    noise: torch.Tensor  # (S, N, T, Wr, 3) the Gaussian draws of the step
+    noise: torch.Tensor  # (S, N, T, Wr, A) the Gaussian draws of the step
     coin: torch.Tensor  # (S, N, T, Wr) the ε coin draws
-    unif: torch.Tensor  # (S, N, T, Wr, 3) the uniform replacement draws
+    unif: torch.Tensor  # (S, N, T, Wr, A) the uniform replacement draws
     state: torch.Tensor  # (S, T + 1, Wr, state_dim) global state before each step, and after the last
     final_state: torch.Tensor  # (S, T, Wr, state_dim) the finished episode's last state (where done)
     reward: torch.Tensor  # (S, T, Wr) the team reward
@@ -72,13 +72,13 @@ class Rollout:
     eps_t: torch.Tensor  # (T,) ε of each step
 
     @classmethod
-    def zeros(cls, S: int, N: int, T: int, Wr: int, D: int, Ds: int) -> "Rollout":
+    def zeros(cls, S: int, N: int, T: int, Wr: int, D: int, Ds: int, A: int) -> "Rollout":
         f32, b = dict(dtype=torch.float32), dict(dtype=torch.bool)
         agent = (S, N, T, Wr)
-        return cls(obs=torch.zeros(*agent, D, **f32), act=torch.zeros(*agent, 3, **f32), logp=torch.zeros(agent, **f32),
+        return cls(obs=torch.zeros(*agent, D, **f32), act=torch.zeros(*agent, A, **f32), logp=torch.zeros(agent, **f32),
                    logb=torch.zeros(agent, **f32), alive=torch.zeros(agent, **b), replaced=torch.zeros(agent, **b),
-                   noise=torch.zeros(*agent, 3, **f32), coin=torch.zeros(agent, **f32),
-                   unif=torch.zeros(*agent, 3, **f32), state=torch.zeros(S, T + 1, Wr, Ds, **f32),
+                   noise=torch.zeros(*agent, A, **f32), coin=torch.zeros(agent, **f32),
+                   unif=torch.zeros(*agent, A, **f32), state=torch.zeros(S, T + 1, Wr, Ds, **f32),
                    final_state=torch.zeros(S, T, Wr, Ds, **f32), reward=torch.zeros(S, T, Wr, **f32),
                    truncated=torch.zeros(S, T, Wr, **b), eps_t=torch.zeros(T, **f32))
 
@@ -90,7 +90,7 @@ class MAPPO(PopulationLearner):
         self.env_config, self.tc = env_config, tc
         self.S, self.Wr, self.N, self.T = S, Wr, N, T = tc.seeds, tc.worlds, env_config.n_uavs, tc.rollout_steps
         self.env = RelayEnv(env_config, S * Wr, seed=tc.seed_list)
-        D, Ds = self.env.obs_dim, self.env.state_dim
+        D, Ds, self.A = self.env.obs_dim, self.env.state_dim, env_config.act_dim
         self.n_critics = N if tc.critic_per_agent else 1  # critics per replica
         self.gens = [torch.Generator().manual_seed(s) for s in tc.seed_list]
         self.actor = make_actor(S, env_config, tc)
@@ -108,19 +108,19 @@ class MAPPO(PopulationLearner):
         self.span = torch.tensor(env_config.action_high) - self.low
         self.timings = {"env": 0.0, "policy": 0.0, "update": 0.0}
 
-        self.ro = Rollout.zeros(S, N, T, Wr, D, Ds)
+        self.ro = Rollout.zeros(S, N, T, Wr, D, Ds, self.A)
         self._episode_buffers()
-        self.env_act = torch.zeros(S * Wr, N, 3, dtype=torch.float32)
+        self.env_act = torch.zeros(S * Wr, N, self.A, dtype=torch.float32)
 
     # ------------------------------------------------------------------ rollout
     def _std_view(self) -> torch.Tensor:
-        """exp(log_std) broadcastable to (S, N, Wr, 3)."""
-        return self.actor.log_std.detach().view(self.S, -1, 1, 3)
+        """log_std broadcastable to (S, N, Wr, A)."""
+        return self.actor.log_std.detach().view(self.S, -1, 1, self.A)
 
     @torch.no_grad()
     def collect(self) -> None:
         """T steps of every world into the buffers (actions from π, a share ε replaced)."""
-        tc, S, N, T, Wr = self.tc, self.S, self.N, self.T, self.Wr
+        tc, S, N, T, Wr, A = self.tc, self.S, self.N, self.T, self.Wr, self.A
         ro = self.ro
         t0 = time.perf_counter()
         eps = [tc.epsilon(self.env_steps + t * Wr) for t in range(T)]
@@ -142,7 +142,7 @@ class MAPPO(PopulationLearner):
             obs.copy_(obs_now)
             ro.state[:, t].copy_(state_now)
             ro.alive[:, :, t].copy_(alive_now)
-            mean = self.actor.mean(obs.reshape(self.actor.pop, -1, obs.shape[-1])).view(S, N, Wr, 3)
+            mean = self.actor.mean(obs.reshape(self.actor.pop, -1, obs.shape[-1])).view(S, N, Wr, A)
             a = mean + std * ro.noise[:, :, t]
             if eps[t] > 0:
                 a, rep = replace_actions(a, ro.coin[:, :, t], ro.unif[:, :, t], eps[t])
@@ -157,7 +157,7 @@ class MAPPO(PopulationLearner):
             scaled = self.low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * self.span
             if tc.shield:
                 scaled = shield_moves(obs, scaled, self.env_config)
-            self.env_act.view(S, Wr, N, 3).copy_(scaled.transpose(1, 2))
+            self.env_act.view(S, Wr, N, A).copy_(scaled.transpose(1, 2))
             t1 = time.perf_counter()
             res = env.step(self.env_act)
             t_env += time.perf_counter() - t1
@@ -231,7 +231,7 @@ class MAPPO(PopulationLearner):
             var = (((adv_a - mu) ** 2) * mask).sum(1, keepdim=True) / cnt
             adv_a = (adv_a - mu) / (var.sqrt() + 1e-8)
         weight = (ro.logp - ro.logb).exp().reshape(Pa, -1) if tc.eps_correction == "mixture" else None
-        return Batch(obs=ro.obs.view(Pa, -1, ro.obs.shape[-1]), act=ro.act.view(Pa, -1, 3),
+        return Batch(obs=ro.obs.view(Pa, -1, ro.obs.shape[-1]), act=ro.act.view(Pa, -1, self.A),
                      logp=ro.logp.view(Pa, -1), adv=adv_a, mask=mask, weight=weight,
                      state=ro.state[:, :T].reshape(S, T * Wr, -1).contiguous(),  # one copy, not one per minibatch
                      ret=self.value_norm.normalize(ret.reshape(S * C, -1)),

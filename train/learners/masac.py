@@ -27,7 +27,8 @@ from tirelay.train.networks.offpolicy_nets import QCritic, SquashedGaussianActor
 
 
 def make_actor(seeds: int, env_config, tc) -> SquashedGaussianActor:
-    return SquashedGaussianActor(seeds, env_config.n_uavs, env_config.obs_dim, tc.hidden, tc.layers, tc.activation)
+    return SquashedGaussianActor(seeds, env_config.n_uavs, env_config.obs_dim, tc.hidden, tc.layers, tc.activation,
+                                 env_config.act_dim)
 
 
 def alpha_loss(log_alpha: torch.Tensor, log_prob: torch.Tensor, mask: torch.Tensor, target_entropy: float
@@ -43,7 +44,7 @@ class MASAC(OffPolicyLearner):
     def build(self) -> None:
         tc, S, N = self.tc, self.S, self.N
         self.actor = make_actor(S, self.env_config, tc)
-        self.critic = QCritic(S, 2, self.Ds, 3 * N, tc.hidden, tc.layers, tc.activation)
+        self.critic = QCritic(S, 2, self.Ds, self.A * N, tc.hidden, tc.layers, tc.activation)
         self.init_replicas(self.actor, self.critic)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = torch.nn.Parameter(torch.full((S, N), math.log(tc.alpha_init)))
@@ -60,18 +61,18 @@ class MASAC(OffPolicyLearner):
         return [(self.actor_opt, self.tc.pi_lr), (self.critic_opt, self.tc.q_lr), (self.alpha_opt, self.tc.alpha_lr)]
 
     def _draw_noise(self, B: int) -> torch.Tensor:
-        """(S*N, B, 3) standard normals, replica s's rows from its own generator."""
-        S, N = self.S, self.N
-        noise = torch.empty(S, N, B, 3)
+        """(S*N, B, A) standard normals, replica s's rows from its own generator."""
+        S, N, A = self.S, self.N, self.A
+        noise = torch.empty(S, N, B, A)
         for s, g in enumerate(self.gens):
-            torch.randn((N, B, 3), generator=g, out=noise[s])
-        return noise.view(S * N, B, 3)
+            torch.randn((N, B, A), generator=g, out=noise[s])
+        return noise.view(S * N, B, A)
 
     def _policy(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """obs (S, B, N, D) -> sampled actions (S, B, N, 3) and log π (S, B, N)."""
+        """obs (S, B, N, D) -> sampled actions (S, B, N, A) and log π (S, B, N)."""
         S, B, N, D = obs.shape
         a, logp = self.actor.rsample(obs.transpose(1, 2).reshape(S * N, B, D), self._draw_noise(B))
-        return a.view(S, N, B, 3).transpose(1, 2), logp.view(S, N, B).transpose(1, 2)
+        return a.view(S, N, B, self.A).transpose(1, 2), logp.view(S, N, B).transpose(1, 2)
 
     @torch.no_grad()
     def td_targets(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:

@@ -9,7 +9,7 @@ Every random draw of replica s (warm-up actions, exploration noise, minibatch in
 reparameterisation noise) comes from its own generator, and losses are sums of
 per-replica means, so replica s of a population trains like a solo run with `seed + s`.
 
-Shapes (S replicas, N UAVs, Wr worlds per replica, B transitions per replica):
+Shapes (S replicas, N UAVs, Wr worlds per replica, B transitions per replica, A = act_dim):
     env world w = s * Wr + j is world j of replica s
     batch fields (S, B, ...) as in `replay.ReplayBuffer`
     actor members s * N + i (UAV i of replica s); critics s * K + k
@@ -42,7 +42,7 @@ def td_target(reward: torch.Tensor, world_terminated: torch.Tensor, next_value: 
 
 
 def joint_action(actions: torch.Tensor, acting: torch.Tensor) -> torch.Tensor:
-    """(S, B, N, 3) actions, (S, B, N) bool -> the critic's (S, B, N*3) input, zero for UAVs that do
+    """(S, B, N, A) actions, (S, B, N) bool -> the critic's (S, B, N*A) input, zero for UAVs that do
     not act (dead at the step's start: the env ignores their actions, so Q must not see them)."""
     return (actions * acting[..., None]).flatten(-2)
 
@@ -70,9 +70,9 @@ class OffPolicyLearner(PopulationLearner):
         self.env_config, self.tc = env_config, tc
         self.S, self.Wr, self.N, self.T = S, Wr, N, _ = tc.seeds, tc.worlds, env_config.n_uavs, tc.rollout_steps
         self.env = RelayEnv(env_config, S * Wr, seed=tc.seed_list)
-        self.D, self.Ds = D, Ds = self.env.obs_dim, self.env.state_dim
+        self.D, self.Ds, self.A = D, Ds, A = self.env.obs_dim, self.env.state_dim, env_config.act_dim
         self.gens = [torch.Generator().manual_seed(s) for s in tc.seed_list]
-        self.buffer = ReplayBuffer(S, tc.buffer_size, Wr, N, D, Ds)
+        self.buffer = ReplayBuffer(S, tc.buffer_size, Wr, N, D, Ds, A)
         self.build()
         self.iteration = 0
         self.env_steps = 0  # world-steps per replica so far
@@ -89,9 +89,9 @@ class OffPolicyLearner(PopulationLearner):
         self._obs = torch.zeros(S, Wr, N, D, **f32)
         self._state = torch.zeros(S, Wr, Ds, **f32)
         self._alive = torch.zeros(S, Wr, N, dtype=torch.bool)
-        self._act = torch.zeros(S, Wr, N, 3, **f32)
-        self._noise = torch.zeros(S, N, Wr, 3, **f32)
-        self._env_act = torch.zeros(S * Wr, N, 3, **f32)
+        self._act = torch.zeros(S, Wr, N, A, **f32)
+        self._noise = torch.zeros(S, N, Wr, A, **f32)
+        self._env_act = torch.zeros(S * Wr, N, A, **f32)
 
     # ------------------------------------------------------------ subclasses
     def build(self) -> None:
@@ -121,18 +121,18 @@ class OffPolicyLearner(PopulationLearner):
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
-        """obs (S, Wr, N, D) -> behaviour actions (S, Wr, N, 3) in [-1, 1]: uniform during warm-up,
+        """obs (S, Wr, N, D) -> behaviour actions (S, Wr, N, A) in [-1, 1]: uniform during warm-up,
         else the actors' exploration (`explore`: MADDPG's μ + noise, MASAC's samples)."""
-        S, Wr, N = self.S, self.Wr, self.N
+        S, Wr, N, A = self.S, self.Wr, self.N, self.A
         if not self.learning:
             for s, g in enumerate(self.gens):
-                torch.rand((Wr, N, 3), generator=g, out=self._act[s])
+                torch.rand((Wr, N, A), generator=g, out=self._act[s])
             return self._act.mul_(2.0).sub_(1.0)
         for s, g in enumerate(self.gens):
-            torch.randn((N, Wr, 3), generator=g, out=self._noise[s])
+            torch.randn((N, Wr, A), generator=g, out=self._noise[s])
         x = obs.transpose(1, 2).reshape(S * N, Wr, -1)  # member s*N + i sees UAV i of replica s's worlds
-        a = self.actor.explore(x, self._noise.view(S * N, Wr, 3))
-        return self._act.copy_(a.view(S, N, Wr, 3).transpose(1, 2))
+        a = self.actor.explore(x, self._noise.view(S * N, Wr, A))
+        return self._act.copy_(a.view(S, N, Wr, A).transpose(1, 2))
 
     def step(self) -> int:
         """One env step of every world into the buffer; returns the gradient updates now due."""
@@ -143,7 +143,7 @@ class OffPolicyLearner(PopulationLearner):
         self._alive.copy_(env.alive.view(S, Wr, N))
         a = self.act(self._obs)
         scaled = self.low + (a + 1.0) * 0.5 * self.span
-        self._env_act.view(S, Wr, N, 3).copy_(scaled)
+        self._env_act.view(S, Wr, N, self.A).copy_(scaled)
         t1 = time.perf_counter()
         res = env.step(self._env_act)
         self._t_env += time.perf_counter() - t1

@@ -42,9 +42,9 @@ def labelled_rollout(learner, round_: int) -> dict[str, torch.Tensor]:
     env = RelayEnv(cfg, S * W, seed=[PRETRAIN_SEED + 7919 * round_ + s for s in tc.seed_list])
     heuristic = HeuristicPolicy(cfg)
     actor = learner.actor
-    D, Ds = env.obs_dim, env.state_dim
+    D, Ds, A = env.obs_dim, env.state_dim, cfg.act_dim
     obs = torch.zeros(S, N, T, W, D)
-    act = torch.zeros(S, N, T, W, 3)
+    act = torch.zeros(S, N, T, W, A)
     alive = torch.zeros(S, N, T, W, dtype=torch.bool)
     state = torch.zeros(S, T, W, Ds)
     reward = torch.zeros(S, T, W)
@@ -56,10 +56,10 @@ def labelled_rollout(learner, round_: int) -> dict[str, torch.Tensor]:
         alive[:, :, t] = env.alive.view(S, W, N).transpose(1, 2)
         state[:, t] = env.state.view(S, W, Ds)
         a = heuristic(env)
-        act[:, :, t] = ((a - learner.low) / learner.span * 2.0 - 1.0).clamp(-1.0, 1.0).view(S, W, N, 3).transpose(1, 2)
+        act[:, :, t] = ((a - learner.low) / learner.span * 2.0 - 1.0).clamp(-1.0, 1.0).view(S, W, N, A).transpose(1, 2)
         if round_ > 0:
-            u = actor.mean(o.reshape(actor.pop, -1, D)).view(S, N, W, 3).clamp(-1.0, 1.0)
-            a = (learner.low + (u + 1.0) * 0.5 * learner.span).transpose(1, 2).reshape(S * W, N, 3)
+            u = actor.mean(o.reshape(actor.pop, -1, D)).view(S, N, W, A).clamp(-1.0, 1.0)
+            a = (learner.low + (u + 1.0) * 0.5 * learner.span).transpose(1, 2).reshape(S * W, N, A)
         res = env.step(a)
         reward[:, t] = res.reward.view(S, W)
         done[:, t] = res.info["done"].view(S, W)
@@ -101,7 +101,7 @@ def _fit(learner, opt, agg: dict[str, torch.Tensor], last: dict[str, torch.Tenso
     actor, critic = learner.actor, learner.critic
     Pa = actor.pop
     obs = agg["obs"].reshape(Pa, -1, agg["obs"].shape[-1])
-    act = agg["act"].reshape(Pa, -1, 3)
+    act = agg["act"].reshape(Pa, -1, agg["act"].shape[-1])
     mask = agg["alive"].reshape(Pa, -1).float()
     rows = agg["obs"].shape[2] * W  # actor rows per agent
     state = last["state"].reshape(S, T * W, -1)

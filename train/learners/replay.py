@@ -6,10 +6,10 @@ same number of worlds). Sampling draws uniform indices among the written slots w
 replica's own generator and gathers them in one `index_select` per field, so replica s
 of a population samples exactly what a solo run with its seed would.
 
-A transition of world w at step t (S replicas, N UAVs, R ring slots per replica):
+A transition of world w at step t (S replicas, N UAVs, R ring slots per replica, A = act_dim):
     obs         (S, R, N, D)   observations the actors saw
     state       (S, R, Ds)     global state the critics see
-    action      (S, R, N, 3)   joint action in the normalised box [-1, 1]^3
+    action      (S, R, N, A)   joint action in the normalised box [-1, 1]^A
     reward      (S, R)         team reward
     next_obs    (S, R, N, D)   observation after the step; for a world that finished, the
     next_state  (S, R, Ds)     finished episode's last ones (final_obs / final_state), not

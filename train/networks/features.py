@@ -8,12 +8,14 @@ nearest live UAV to, the power a link of that length needs (free-space budget + 
 margin, normalised to the power range), the edge distance of each zone.
 
 Entities (leading dims `...` are anything, e.g. (P, B)):
-    own  (..., 12)         position, battery, last power, time; centroid (dx, dy) of the GPs this UAV
-                           is nearest to, their share, its distance, the power the farthest of them
-                           needs; the swarm's centre (dx, dy; self included)
+    own  (..., 12 + a)     position, battery, last power, (altitude), time; centroid (dx, dy) of the GPs
+                           this UAV is nearest to, their share, its distance, the power the farthest of
+                           them needs; the swarm's centre (dx, dy; self included)
     gp   (..., M, 6)       dx, dy, covered, distance, nearest flag, power needed
-    uav  (..., N-1, 5)     dx, dy, alive, distance, power needed     mask: alive
+    uav  (..., N-1, 5 + a) dx, dy, alive, distance, power needed, (relative altitude)     mask: alive
     nfz  (..., Z, 6)       dx, dy, radius, present, edge distance, inside    mask: present
+a = 1 with altitude_mode="action" (the altitude segments of the layout), else 0; distances are
+horizontal, the powers needed use the UAVs' altitudes. `widths` holds each entity's width.
 """
 
 from __future__ import annotations
@@ -37,17 +39,23 @@ class Geometry:
 
     def __init__(self, cfg: RelayConfig) -> None:
         self.area_m, self.alt_m = cfg.area_m, cfg.uav_altitude_m
+        self.alt_lo, self.alt_span = cfg.alt_min_m, cfg.alt_max_m - cfg.alt_min_m
         self.fspl0 = 20 * math.log10(cfg.freq_ghz) + FSPL_KM_GHZ_DB - 60.0  # FSPL = 20 log10(d_m) + fspl0
         self.need0 = cfg.rssi_th_dbm + LINK_MARGIN_DB - cfg.g_ant_db
         self.p_lo, self.p_span = cfg.power_min_dbm, cfg.power_max_dbm - cfg.power_min_dbm
 
-    def power_needed(self, d: torch.Tensor, air_ground: bool) -> torch.Tensor:
-        """Normalised power (0 = power_min, 1 = power_max; may exceed) for a link of d map units."""
+    def power_needed(self, d: torch.Tensor, vertical_m: float | torch.Tensor | None) -> torch.Tensor:
+        """Normalised power (0 = power_min, 1 = power_max; may exceed) for a link of d map units
+        horizontally and `vertical_m` metres vertically (None: a level link)."""
         d_m = d * self.area_m
-        if air_ground:
-            d_m = torch.sqrt(d_m * d_m + self.alt_m ** 2)
+        if vertical_m is not None:
+            d_m = torch.sqrt(d_m * d_m + vertical_m ** 2)
         p = self.need0 + 20 * torch.log10(d_m.clamp_min(1.0)) + self.fspl0
         return ((p - self.p_lo) / self.p_span).clamp(-0.5, 1.5)
+
+    def altitude_m(self, normalised: torch.Tensor) -> torch.Tensor:
+        """The layout's (h - alt_min) / (alt_max - alt_min) -> h in metres."""
+        return self.alt_lo + normalised * self.alt_span
 
 
 class _Features:
@@ -59,6 +67,7 @@ class _Features:
         self.kind, self.cfg = kind, cfg
         self.seg = segments(cfg)
         self.geo = Geometry(cfg)
+        self.alt = int(cfg.altitude_control)  # extra columns that carry altitude
 
 
 class ObsFeatures(_Features):
@@ -67,11 +76,13 @@ class ObsFeatures(_Features):
     def __init__(self, kind: str, cfg: RelayConfig) -> None:
         super().__init__(kind, cfg, obs_segments)
         n, m, z = cfg.n_uavs, cfg.n_ground, cfg.obs_nfz
-        self.dim = cfg.obs_dim if kind == "raw" else OWN_WIDTH + m * GP_WIDTH + (n - 1) * UAV_WIDTH + z * NFZ_WIDTH
+        self.widths = {"own": OWN_WIDTH + self.alt, "gp": GP_WIDTH, "uav": UAV_WIDTH + self.alt, "nfz": NFZ_WIDTH}
+        w = self.widths
+        self.dim = cfg.obs_dim if kind == "raw" else w["own"] + m * w["gp"] + (n - 1) * w["uav"] + z * w["nfz"]
 
     def entities(self, obs: torch.Tensor) -> dict[str, torch.Tensor]:
         s, lead = self.seg, obs.shape[:-1]
-        own = obs[..., :5]
+        own = obs[..., :s["time"].stop]  # own_pos, own_battery, own_power, own_alt, time
         gp_rel = obs[..., s["gp_rel"].slice].reshape(*lead, -1, 2)
         covered = obs[..., s["gp_covered"].slice]
         uav_rel = obs[..., s["uav_rel"].slice].reshape(*lead, -1, 2)
@@ -86,16 +97,21 @@ class ObsFeatures(_Features):
         else:
             d_other = torch.full_like(d_gp, FAR)
         nearest = (d_gp <= d_other).to(obs.dtype)
-        gp = torch.cat([gp_rel, covered[..., None], d_gp[..., None], nearest[..., None],
-                        self.geo.power_needed(d_gp, air_ground=True)[..., None]], -1)
+        height, dz, rel_alt = self.geo.alt_m, None, []
+        if self.alt:
+            height = self.geo.altitude_m(obs[..., s["own_alt"].slice])  # (..., 1)
+            dz = obs[..., s["uav_rel_alt"].slice] * self.geo.alt_span
+            rel_alt = [obs[..., s["uav_rel_alt"].slice, None]]
+        need_gp = self.geo.power_needed(d_gp, height)
+        gp = torch.cat([gp_rel, covered[..., None], d_gp[..., None], nearest[..., None], need_gp[..., None]], -1)
         d_uav = uav_rel.norm(dim=-1)
-        uav = torch.cat([uav_rel, alive[..., None], d_uav[..., None],
-                         self.geo.power_needed(d_uav, air_ground=False)[..., None]], -1)
+        uav = torch.cat([uav_rel, alive[..., None], d_uav[..., None], self.geo.power_needed(d_uav, dz)[..., None],
+                         *rel_alt], -1)
         # the GPs this UAV is the nearest live UAV to (one k-means assignment step): their centroid,
         # share and the power the farthest of them needs; and the swarm's centre
         served = nearest.sum(-1, keepdim=True)
         centroid = (gp_rel * nearest[..., None]).sum(-2) / served.clamp_min(1.0)
-        far_need = (self.geo.power_needed(d_gp, air_ground=True) * nearest).amax(-1, keepdim=True)
+        far_need = (need_gp * nearest).amax(-1, keepdim=True)
         swarm = (uav_rel * alive[..., None]).sum(-2) / (1.0 + alive.sum(-1, keepdim=True))
         own = torch.cat([own, centroid, served / max(1, gp_rel.shape[-2]), centroid.norm(dim=-1, keepdim=True),
                          far_need, swarm], -1)
@@ -124,33 +140,51 @@ class StateFeatures(_Features):
         n, m = cfg.n_uavs, cfg.n_ground
         self.iu = torch.triu_indices(n, n, 1)
         self.dim = cfg.state_dim + (0 if kind == "raw" else 2 * m + self.iu.shape[1] + n)
+        self.widths = {"ctx": 1, "uav": 6 + self.alt, "gp": 5, "nfz": 4}
 
     def entities(self, state: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Tokens for a set critic: uav (..., N, 6) position, battery, alive, distance to the
-        nearest other live UAV, nearest zone edge; gp (..., M, 5) position, covered, distance to
-        the nearest live UAV, power needed; nfz (..., K, 4) with mask nfz_mask; ctx (..., 1) time."""
+        """Tokens for a set critic: uav (..., N, 6 + a) position, battery, alive, distance to the
+        nearest other live UAV, nearest zone edge, (altitude); gp (..., M, 5) position, covered,
+        distance to the nearest live UAV, power needed; nfz (..., K, 4) with mask nfz_mask; ctx
+        (..., 1) time."""
         s, lead = self.seg, state.shape[:-1]
         uav = state[..., s["uav_pos"].slice].reshape(*lead, -1, 2)
         gp = state[..., s["gp_pos"].slice].reshape(*lead, -1, 2)
         zones = state[..., s["nfz"].slice].reshape(*lead, -1, 3)
         alive = state[..., s["alive"].slice]
         present = state[..., s["nfz_present"].slice]
-        d_near, edge = self._gp_nearest(gp, uav, alive > 0.5), self._zone_edge(uav, zones, present > 0.5)
+        (d_near, need), edge = self._gp_link(state, gp, uav, alive > 0.5), self._zone_edge(uav, zones, present > 0.5)
         uu = (uav[..., :, None, :] - uav[..., None, :, :]).norm(dim=-1)
         eye = torch.eye(uu.shape[-1], dtype=torch.bool)
         uu = torch.where(eye | (alive[..., None, :] < 0.5), torch.full_like(uu, FAR), uu).amin(-1)
         battery = state[..., s["battery"].slice]
+        uav_cols = [uav, battery[..., None], alive[..., None], uu[..., None], edge[..., None]]
+        if self.alt:
+            uav_cols.append(state[..., s["uav_alt"].slice][..., None])
         return {"ctx": state[..., s["time"].slice],
-                "uav": torch.cat([uav, battery[..., None], alive[..., None], uu[..., None], edge[..., None]], -1),
+                "uav": torch.cat(uav_cols, -1),
                 "uav_mask": alive,
                 "gp": torch.cat([gp, state[..., s["gp_covered"].slice][..., None], d_near[..., None],
-                                 self.geo.power_needed(d_near, air_ground=True)[..., None]], -1),
+                                 need[..., None]], -1),
                 "nfz": torch.cat([zones, present[..., None]], -1), "nfz_mask": present}
 
     @staticmethod
     def _gp_nearest(gp: torch.Tensor, uav: torch.Tensor, alive: torch.Tensor) -> torch.Tensor:
         d = (gp[..., :, None, :] - uav[..., None, :, :]).norm(dim=-1)  # (..., M, N)
         return torch.where(alive[..., None, :], d, torch.full_like(d, FAR)).amin(-1)
+
+    def _gp_link(self, state: torch.Tensor, gp: torch.Tensor, uav: torch.Tensor,
+                 alive: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Each GP's horizontal distance to its nearest live UAV and the power that link needs
+        (at that UAV's altitude), both (..., M)."""
+        if not self.alt:
+            d_near = self._gp_nearest(gp, uav, alive)
+            return d_near, self.geo.power_needed(d_near, self.geo.alt_m)
+        d = (gp[..., :, None, :] - uav[..., None, :, :]).norm(dim=-1)  # (..., M, N)
+        d_near, k = torch.where(alive[..., None, :], d, torch.full_like(d, FAR)).min(-1)
+        alt = state[..., self.seg["uav_alt"].slice]
+        height = self.geo.altitude_m(alt[..., None, :].expand(d.shape).gather(-1, k[..., None])[..., 0])
+        return d_near, self.geo.power_needed(d_near, height)
 
     @staticmethod
     def _zone_edge(uav: torch.Tensor, zones: torch.Tensor, present: torch.Tensor) -> torch.Tensor:
@@ -168,9 +202,9 @@ class StateFeatures(_Features):
         zones = state[..., s["nfz"].slice].reshape(*lead, -1, 3)
         alive = state[..., s["alive"].slice] > 0.5
         present = state[..., s["nfz_present"].slice] > 0.5
-        d_near, edge = self._gp_nearest(gp, uav, alive), self._zone_edge(uav, zones, present)
+        (d_near, need), edge = self._gp_link(state, gp, uav, alive), self._zone_edge(uav, zones, present)
         uu = (uav[..., :, None, :] - uav[..., None, :, :]).norm(dim=-1)[..., self.iu[0], self.iu[1]]
-        return torch.cat([state, d_near, self.geo.power_needed(d_near, air_ground=True), uu, edge], -1)
+        return torch.cat([state, d_near, need, uu, edge], -1)
 
 
 def distance_potential(state: torch.Tensor, cfg: RelayConfig) -> torch.Tensor:

@@ -79,13 +79,13 @@ class GaussianPolicy(nn.Module):
     """Diagonal Gaussian around `mean(obs)` with a state-independent `log_std` (P, 1, act_dim)."""
 
     def sample(self, obs: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
-        """Actions (P, B, 3) drawn from the Gaussian policy with noise from `gen` (stochastic
+        """Actions (P, B, act_dim) drawn from the Gaussian policy with noise from `gen` (stochastic
         evaluation; shared actors: agent-major rows as in `mean`)."""
         mean = self.mean(obs)
         return mean + self.log_std.exp() * torch.randn(mean.shape, generator=gen)
 
     def log_prob(self, actions: torch.Tensor, mean: torch.Tensor) -> torch.Tensor:
-        """Gaussian log-density of (P, B, 3) actions, summed over the 3 dims -> (P, B)."""
+        """Gaussian log-density of (P, B, act_dim) actions, summed over the action dims -> (P, B)."""
         return gaussian_log_prob(actions, mean, self.log_std)
 
     def entropy(self) -> torch.Tensor:
@@ -94,7 +94,7 @@ class GaussianPolicy(nn.Module):
 
 
 class Actor(GaussianPolicy):
-    """Diagonal Gaussian policies over the normalised action box [-1, 1]^3.
+    """Diagonal Gaussian policies over the normalised action box [-1, 1]^act_dim.
 
     Independent: P = S x N members, member s*N + i is UAV i of replica s.
     Shared: P = S members, each with a per-agent first-layer bias = the weights of a
@@ -119,7 +119,7 @@ class Actor(GaussianPolicy):
             self.mlp.init_member(p, gen, out_gain=0.01, extra_in=extra)
 
     def mean(self, obs: torch.Tensor, agent: torch.Tensor | None = None) -> torch.Tensor:
-        """obs (P, B, obs_dim) -> action means (P, B, 3). Shared: `agent` (P, B) long ids,
+        """obs (P, B, obs_dim) -> action means (P, B, act_dim). Shared: `agent` (P, B) long ids,
         or None when B = N x b is laid out agent-major (agent i owns rows i*b .. (i+1)*b)."""
         bias = None
         if self.shared:

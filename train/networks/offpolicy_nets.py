@@ -1,7 +1,7 @@
 """Networks of the off-policy baselines (MADDPG, MASAC), on the population MLPs of `nets.py`.
 
 Actors are one per UAV and replica (P = S x N, member s*N + i is UAV i of replica s) and
-act on the UAV's own observation; every action lives in the normalised box [-1, 1]^3.
+act on the UAV's own observation; every action lives in the normalised box [-1, 1]^act_dim.
 Critics are centralised Q(state, joint action), K per replica (K = 2 for MASAC's twin
 critics), member s*K + k. An actor's `mean(obs)` is its deterministic action, already in
 the box, so `checkpoint.TrainedPolicy` can drive either kind like a MAPPO actor.
@@ -27,9 +27,9 @@ class _PopActor(nn.Module):
     shared = False  # one network per UAV (no shared-parameter variant for the baselines)
 
     def __init__(self, seeds: int, n_agents: int, obs_dim: int, hidden: int, layers: int, activation: str,
-                 out_dim: int) -> None:
+                 act_dim: int, out_dim: int) -> None:
         super().__init__()
-        self.seeds, self.n_agents, self.obs_dim = seeds, n_agents, obs_dim
+        self.seeds, self.n_agents, self.obs_dim, self.act_dim = seeds, n_agents, obs_dim, act_dim
         self.pop = seeds * n_agents
         self.mlp = PopMLP(self.pop, [obs_dim] + [hidden] * layers + [out_dim], activation)
 
@@ -41,9 +41,9 @@ class _PopActor(nn.Module):
         raise NotImplementedError
 
     def sample(self, obs: torch.Tensor, gen: torch.Generator) -> torch.Tensor:
-        """Behaviour actions (P, B, 3) with noise from `gen` (stochastic evaluation)."""
+        """Behaviour actions (P, B, act_dim) with noise from `gen` (stochastic evaluation)."""
         P, B, _ = obs.shape
-        return self.explore(obs, torch.randn((P, B, 3), generator=gen))
+        return self.explore(obs, torch.randn((P, B, self.act_dim), generator=gen))
 
 
 class TanhActor(_PopActor):
@@ -52,11 +52,11 @@ class TanhActor(_PopActor):
 
     def __init__(self, seeds: int, n_agents: int, obs_dim: int, hidden: int, layers: int, activation: str,
                  act_dim: int = 3, explore_std: float = 0.1) -> None:
-        super().__init__(seeds, n_agents, obs_dim, hidden, layers, activation, act_dim)
+        super().__init__(seeds, n_agents, obs_dim, hidden, layers, activation, act_dim, out_dim=act_dim)
         self.explore_std = explore_std
 
     def mean(self, obs: torch.Tensor) -> torch.Tensor:
-        """obs (P, B, obs_dim) -> deterministic actions (P, B, 3) in [-1, 1]."""
+        """obs (P, B, obs_dim) -> deterministic actions (P, B, act_dim) in [-1, 1]."""
         return torch.tanh(self.mlp(obs))
 
     def explore(self, obs: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
@@ -69,29 +69,28 @@ class SquashedGaussianActor(_PopActor):
 
     def __init__(self, seeds: int, n_agents: int, obs_dim: int, hidden: int, layers: int, activation: str,
                  act_dim: int = 3) -> None:
-        super().__init__(seeds, n_agents, obs_dim, hidden, layers, activation, 2 * act_dim)
-        self.act_dim = act_dim
+        super().__init__(seeds, n_agents, obs_dim, hidden, layers, activation, act_dim, out_dim=2 * act_dim)
 
     def dist(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """obs (P, B, obs_dim) -> (mean of u, log σ), each (P, B, 3)."""
+        """obs (P, B, obs_dim) -> (mean of u, log σ), each (P, B, act_dim)."""
         out = self.mlp(obs)
         mu, raw = out[..., :self.act_dim], out[..., self.act_dim:]
         log_std = LOG_STD_MIN + 0.5 * (LOG_STD_MAX - LOG_STD_MIN) * (torch.tanh(raw) + 1.0)
         return mu, log_std
 
     def mean(self, obs: torch.Tensor) -> torch.Tensor:
-        """Deterministic actions tanh(m(o)), (P, B, 3)."""
+        """Deterministic actions tanh(m(o)), (P, B, act_dim)."""
         return torch.tanh(self.dist(obs)[0])
 
     def rsample(self, obs: torch.Tensor, noise: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Reparameterised actions and their log-densities: noise (P, B, 3) ~ N(0, I) ->
-        (a (P, B, 3), log π(a|o) (P, B)), with tanh's change-of-variables correction."""
+        """Reparameterised actions and their log-densities: noise (P, B, act_dim) ~ N(0, I) ->
+        (a (P, B, act_dim), log π(a|o) (P, B)), with tanh's change-of-variables correction."""
         mu, log_std = self.dist(obs)
         u = mu + log_std.exp() * noise
         return torch.tanh(u), squashed_gaussian_log_prob(u, mu, log_std)
 
     def explore(self, obs: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
-        """Sampled actions tanh(m + σ · noise), noise (P, B, 3) ~ N(0, I)."""
+        """Sampled actions tanh(m + σ · noise), noise (P, B, act_dim) ~ N(0, I)."""
         mu, log_std = self.dist(obs)
         return torch.tanh(mu + log_std.exp() * noise)
 
@@ -117,7 +116,7 @@ class QCritic(nn.Module):
             self.mlp.init_member(p, gen, out_gain=1.0)
 
     def forward(self, state: torch.Tensor, joint_action: torch.Tensor) -> torch.Tensor:
-        """state (S, B, Ds), joint_action (S, B, N*3) -> Q (S, K, B)."""
+        """state (S, B, Ds), joint_action (S, B, N*act_dim) -> Q (S, K, B)."""
         S, B = state.shape[:2]
         x = torch.cat([state, joint_action], -1)
         if self.k > 1:

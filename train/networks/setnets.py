@@ -19,7 +19,7 @@ import torch
 from torch import nn
 
 from tirelay.config import RelayConfig
-from tirelay.train.networks.features import GP_WIDTH, NFZ_WIDTH, OWN_WIDTH, UAV_WIDTH, ObsFeatures, StateFeatures
+from tirelay.train.networks.features import ObsFeatures, StateFeatures
 from tirelay.train.networks.nets import GaussianPolicy, PopMLP
 
 def masked_pools(h: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
@@ -70,22 +70,29 @@ class PopSetNet(nn.Module):
 
 class SetActor(GaussianPolicy):
     """A shared Gaussian policy (P = S members, one per replica) over entity sets: the same network
-    drives every UAV at any n_uavs, n_ground and obs_nfz (`for_env` re-reads the layout)."""
+    drives every UAV at any n_uavs, n_ground and obs_nfz (`for_env` re-reads the layout), at the
+    altitude_mode it was built for."""
 
     shared = True
 
     def __init__(self, seeds: int, env_cfg: RelayConfig, hidden: int, layers: int, activation: str,
-                 log_std_init: float, act_dim: int = 3) -> None:
+                 log_std_init: float) -> None:
         super().__init__()
         self.seeds, self.pop = seeds, seeds
+        act_dim = env_cfg.act_dim
         self.for_env(env_cfg)
-        self.net = PopSetNet(seeds, OWN_WIDTH, {"gp": GP_WIDTH, "uav": UAV_WIDTH, "nfz": NFZ_WIDTH},
+        w = self.features.widths
+        self.net = PopSetNet(seeds, w["own"], {g: w[g] for g in ("gp", "uav", "nfz")},
                              hidden, layers, act_dim, activation)
         self.log_std = nn.Parameter(torch.full((seeds, 1, act_dim), float(log_std_init)))
 
     def for_env(self, env_cfg: RelayConfig) -> "SetActor":
         """Read observations of `env_cfg`'s layout from now on (no parameter changes)."""
-        self.features = ObsFeatures("rich", env_cfg)
+        features = ObsFeatures("rich", env_cfg)
+        if hasattr(self, "features") and features.widths != self.features.widths:
+            raise ValueError(f"this set actor was built for altitude_mode={self.features.cfg.altitude_mode!r}, "
+                             f"the env has altitude_mode={env_cfg.altitude_mode!r}: its inputs and actions differ")
+        self.features = features
         self.n_agents, self.obs_dim = env_cfg.n_uavs, env_cfg.obs_dim
         return self
 
@@ -93,7 +100,7 @@ class SetActor(GaussianPolicy):
         self.net.init_member(s, gen, out_gain=0.01)
 
     def mean(self, obs: torch.Tensor, agent: torch.Tensor | None = None) -> torch.Tensor:
-        """obs (P, B, obs_dim) -> (P, B, 3); the agent id is not an input (UAVs are interchangeable)."""
+        """obs (P, B, obs_dim) -> (P, B, act_dim); the agent id is not an input (UAVs are interchangeable)."""
         e = self.features.entities(obs)
         return self.net(e["own"], {"gp": e["gp"], "uav": e["uav"], "nfz": e["nfz"]},
                         {"uav": e["uav_mask"], "nfz": e["nfz_mask"]})
@@ -107,7 +114,8 @@ class SetCritic(nn.Module):
         super().__init__()
         self.seeds, self.per_agent, self.pop = seeds, per_agent, seeds * per_agent
         self.features = StateFeatures("rich", env_cfg)
-        self.net = PopSetNet(self.pop, 1, {"uav": 6, "gp": 5, "nfz": 4}, hidden, layers, 1, activation)
+        w = self.features.widths
+        self.net = PopSetNet(self.pop, w["ctx"], {g: w[g] for g in ("uav", "gp", "nfz")}, hidden, layers, 1, activation)
 
     def init_replica(self, s: int, gen: torch.Generator) -> None:
         for p in range(s * self.per_agent, (s + 1) * self.per_agent):

@@ -23,7 +23,7 @@ MARGIN = 0.01  # map units beyond the rim (the heuristic's nfz_margin)
 
 
 def shield_moves(obs: torch.Tensor, act: torch.Tensor, cfg: RelayConfig, margin: float = MARGIN) -> torch.Tensor:
-    """obs (..., obs_dim), act (..., 3) in env units -> act with its move projected out of the observed zones."""
+    """obs (..., obs_dim), act (..., A) in env units -> act with its move projected out of the observed zones."""
     seg = obs_segments(cfg)["nfz"]
     if seg.count == 0:
         return act
