@@ -1,11 +1,14 @@
 """Where every quantity lives in the env's flat buffers, and the parameter block.
 
-Four flat buffers hold everything (few kernel arguments, since each costs a launch
-overhead): `fs` float32 state, `is_` int32 state and outputs, `fo` float32 outputs,
-`bo` uint8 flags. A region `name` of per-world shape `shape` occupies a contiguous
-block of `W * prod(shape)` elements, so `buffer[off:off + W*size].view(W, *shape)` is a
-contiguous zero-copy view. Offsets and sizes reach the kernels in the int32 block `ip`,
-float parameters in the float64 block `fp`; their slots are the `IP_*`/`FP_*` constants.
+Three flat buffers hold everything, since each kernel argument costs launch time (about
+12 µs per torch tensor here, most of a one-world step): `f` float32 (state and outputs),
+`i` int32 (the int parameter block `ip` at offset 0, then state, scratch and outputs) and
+`b` uint8 flags; float parameters come in the float64 block `fp`. A region `name` of
+per-world shape `shape` occupies a contiguous block of `W * prod(shape)` elements, so
+`buffer[off:off + W*size].view(W, *shape)` is a contiguous zero-copy view. The kernels'
+functions name the float buffer `fs` where they read state and `fo` where they write
+outputs, and the int buffer `is_` / `ip`: the same arrays under the names of their roles.
+Offsets and sizes sit in `ip` at the `IP` slots, float parameters in `fp` at the `FP` slots.
 """
 
 from __future__ import annotations
@@ -40,68 +43,68 @@ FP = {name: i for i, name in enumerate(FP_FIELDS + FP_DERIVED)}
 # (buffer, name, per-world shape as a function of dims)
 _REGIONS = [
     # float32 state
-    ("fs", "uav_pos", lambda d: (d["N"], 2)),
-    ("fs", "uav_alt", lambda d: (d["N"],)),
-    ("fs", "battery_mah", lambda d: (d["N"],)),
-    ("fs", "power_dbm", lambda d: (d["N"],)),
-    ("fs", "gp_pos", lambda d: (d["M"], 2)),
-    ("fs", "gp_vel", lambda d: (d["M"], 2)),
-    ("fs", "gp_speed", lambda d: (d["M"],)),
-    ("fs", "nfz", lambda d: (d["K"], 3)),
-    ("fs", "acc", lambda d: (N_ACC,)),
+    ("f", "uav_pos", lambda d: (d["N"], 2)),
+    ("f", "uav_alt", lambda d: (d["N"],)),
+    ("f", "battery_mah", lambda d: (d["N"],)),
+    ("f", "power_dbm", lambda d: (d["N"],)),
+    ("f", "gp_pos", lambda d: (d["M"], 2)),
+    ("f", "gp_vel", lambda d: (d["M"], 2)),
+    ("f", "gp_speed", lambda d: (d["M"],)),
+    ("f", "nfz", lambda d: (d["K"], 3)),
+    ("f", "acc", lambda d: (N_ACC,)),
     # int32 state, scratch and outputs
-    ("is_", "seed", lambda d: ()),
-    ("is_", "world_id", lambda d: ()),
-    ("is_", "nfz_count", lambda d: ()),
-    ("is_", "t", lambda d: ()),
-    ("is_", "episode", lambda d: ()),
-    ("is_", "explore", lambda d: (d["C"], d["C"])),
-    ("is_", "scratch_active", lambda d: (d["N"],)),
-    ("is_", "scratch_label", lambda d: (d["N"],)),
-    ("is_", "scratch_taken", lambda d: (d["K"],)),
-    ("is_", "scratch_gpmask", lambda d: (d["M"],)),
-    ("is_", "live_uavs", lambda d: ()),
-    ("is_", "nfz_violations", lambda d: ()),
-    ("is_", "episode_length", lambda d: ()),
+    ("i", "seed", lambda d: ()),
+    ("i", "world_id", lambda d: ()),
+    ("i", "nfz_count", lambda d: ()),
+    ("i", "t", lambda d: ()),
+    ("i", "episode", lambda d: ()),
+    ("i", "explore", lambda d: (d["C"], d["C"])),
+    ("i", "scratch_active", lambda d: (d["N"],)),
+    ("i", "scratch_label", lambda d: (d["N"],)),
+    ("i", "scratch_taken", lambda d: (d["K"],)),
+    ("i", "scratch_gpmask", lambda d: (d["M"],)),
+    ("i", "live_uavs", lambda d: ()),
+    ("i", "nfz_violations", lambda d: ()),
+    ("i", "episode_length", lambda d: ()),
     # float32 outputs
-    ("fo", "obs", lambda d: (d["N"], d["D"])),
-    ("fo", "state", lambda d: (d["DS"],)),
-    ("fo", "reward", lambda d: ()),
-    ("fo", "r_dist", lambda d: ()),
-    ("fo", "r_comm", lambda d: ()),
-    ("fo", "r_explore", lambda d: ()),
-    ("fo", "p_energy", lambda d: ()),
-    ("fo", "p_nfz", lambda d: ()),
-    ("fo", "p_hover", lambda d: ()),
-    ("fo", "r_uav", lambda d: ()),
-    ("fo", "coverage", lambda d: ()),
-    ("fo", "connectivity", lambda d: ()),
-    ("fo", "energy_mah", lambda d: ()),
-    ("fo", "p_los", lambda d: ()),
-    ("fo", "altitude_m", lambda d: ()),
-    ("fo", "power_out", lambda d: (d["N"],)),
-    ("fo", "p_ug", lambda d: (d["N"], d["M"])),
-    ("fo", "p_uu", lambda d: (d["N"], d["N"])),
-    ("fo", "final_obs", lambda d: (d["N"], d["D"])),
-    ("fo", "final_state", lambda d: (d["DS"],)),
-    ("fo", "episode_return", lambda d: ()),
-    ("fo", "episode_terms", lambda d: (N_TERMS,)),
-    ("fo", "episode_coverage", lambda d: ()),
-    ("fo", "episode_connectivity", lambda d: ()),
-    ("fo", "episode_energy_mah", lambda d: ()),
-    ("fo", "episode_nfz_violations", lambda d: ()),
-    ("fo", "episode_altitude_m", lambda d: ()),
-    ("fo", "episode_p_los", lambda d: ()),
+    ("f", "obs", lambda d: (d["N"], d["D"])),
+    ("f", "state", lambda d: (d["DS"],)),
+    ("f", "reward", lambda d: ()),
+    ("f", "r_dist", lambda d: ()),
+    ("f", "r_comm", lambda d: ()),
+    ("f", "r_explore", lambda d: ()),
+    ("f", "p_energy", lambda d: ()),
+    ("f", "p_nfz", lambda d: ()),
+    ("f", "p_hover", lambda d: ()),
+    ("f", "r_uav", lambda d: ()),
+    ("f", "coverage", lambda d: ()),
+    ("f", "connectivity", lambda d: ()),
+    ("f", "energy_mah", lambda d: ()),
+    ("f", "p_los", lambda d: ()),
+    ("f", "altitude_m", lambda d: ()),
+    ("f", "power_out", lambda d: (d["N"],)),
+    ("f", "p_ug", lambda d: (d["N"], d["M"])),
+    ("f", "p_uu", lambda d: (d["N"], d["N"])),
+    ("f", "final_obs", lambda d: (d["N"], d["D"])),
+    ("f", "final_state", lambda d: (d["DS"],)),
+    ("f", "episode_return", lambda d: ()),
+    ("f", "episode_terms", lambda d: (N_TERMS,)),
+    ("f", "episode_coverage", lambda d: ()),
+    ("f", "episode_connectivity", lambda d: ()),
+    ("f", "episode_energy_mah", lambda d: ()),
+    ("f", "episode_nfz_violations", lambda d: ()),
+    ("f", "episode_altitude_m", lambda d: ()),
+    ("f", "episode_p_los", lambda d: ()),
     # uint8 flags
-    ("bo", "alive", lambda d: (d["N"],)),
-    ("bo", "alive_out", lambda d: (d["N"],)),
-    ("bo", "terminated", lambda d: (d["N"],)),
-    ("bo", "truncated", lambda d: ()),
-    ("bo", "done", lambda d: ()),
-    ("bo", "link_ug", lambda d: (d["N"], d["M"])),
-    ("bo", "link_uu", lambda d: (d["N"], d["N"])),
-    ("bo", "los_ug", lambda d: (d["N"], d["M"])),
-    ("bo", "covered", lambda d: (d["M"],)),
+    ("b", "alive", lambda d: (d["N"],)),
+    ("b", "alive_out", lambda d: (d["N"],)),
+    ("b", "terminated", lambda d: (d["N"],)),
+    ("b", "truncated", lambda d: ()),
+    ("b", "done", lambda d: ()),
+    ("b", "link_ug", lambda d: (d["N"], d["M"])),
+    ("b", "link_uu", lambda d: (d["N"], d["N"])),
+    ("b", "los_ug", lambda d: (d["N"], d["M"])),
+    ("b", "covered", lambda d: (d["M"],)),
 ]
 REGION_NAMES = [r[1] for r in _REGIONS]
 # Where each observation / state segment starts (tirelay.spec): the kernels write through these.
@@ -110,6 +113,7 @@ STATE_SEGMENT_NAMES = list(state_segments(RelayConfig()))
 IP_NAMES = (_IP_NAMES + ["W"] + [f"OFF_{n.upper()}" for n in REGION_NAMES]
             + [f"OBS_AT_{n.upper()}" for n in OBS_SEGMENT_NAMES] + [f"STATE_AT_{n.upper()}" for n in STATE_SEGMENT_NAMES])
 IP = {name: i for i, name in enumerate(IP_NAMES)}
+IP_SLOTS = len(IP_NAMES)
 
 # Elements between regions. Without it, with W a power of two every region of a world
 # starts at the same cache set, and W=4096 ran 3x slower than W=2048 (set conflicts).
@@ -132,7 +136,7 @@ class Layout:
         c, W = self.config, self.num_worlds
         self.dims = {"N": c.n_uavs, "M": c.n_ground, "K": c.k_max, "C": c.explore_cells,
                      "D": c.obs_dim, "DS": c.state_dim}
-        self.sizes = {"fs": 0, "is_": 0, "fo": 0, "bo": 0}
+        self.sizes = {"f": 0, "i": IP_SLOTS + _PAD, "b": 0}  # the int parameter block opens buffer i
         for buf, name, shape_fn in _REGIONS:
             shape = tuple(shape_fn(self.dims))
             self.regions[name] = (buf, self.sizes[buf], shape)

@@ -422,34 +422,32 @@ def count_non_finite(act: ti.types.ndarray(), flag: ti.types.ndarray()):
 
 
 @ti.kernel
-def reset_kernel(fs: ti.types.ndarray(), is_: ti.types.ndarray(), fo: ti.types.ndarray(),
-                 bo: ti.types.ndarray(), fp: ti.types.ndarray(), ip: ti.types.ndarray(),
+def reset_kernel(f: ti.types.ndarray(), i: ti.types.ndarray(), b: ti.types.ndarray(), fp: ti.types.ndarray(),
                  serial: ti.template()):
-    """Reset every world (episode counters already set by the caller)."""
+    """Reset every world (episode counters already set by the caller). f, i, b: the env's
+    float, int (parameter block first) and flag buffers (layout.py)."""
     if ti.static(serial):
         ti.loop_config(serialize=True)
-    for w in range(ip[IP["W"]]):
-        reset_world(w, fs, is_, bo, fp, ip)
-        write_obs_state(w, 1, fs, is_, fo, bo, fp, ip)
+    for w in range(i[IP["W"]]):
+        reset_world(w, f, i, b, fp, i)
+        write_obs_state(w, 1, f, i, f, b, fp, i)
 
 
 @ti.kernel
-def step_kernel(act: ti.types.ndarray(), fs: ti.types.ndarray(), is_: ti.types.ndarray(),
-                fo: ti.types.ndarray(), bo: ti.types.ndarray(), fp: ti.types.ndarray(),
-                ip: ti.types.ndarray(), serial: ti.template()):
+def step_kernel(act: ti.types.ndarray(), f: ti.types.ndarray(), i: ti.types.ndarray(), b: ti.types.ndarray(),
+                fp: ti.types.ndarray(), serial: ti.template()):
     """One step of every world, with same-step autoreset of finished ones."""
     if ti.static(serial):
         ti.loop_config(serialize=True)
-    for w in range(ip[IP["W"]]):
-        step_world(w, act, fs, is_, fo, bo, fp, ip, ALL_PHASES)
+    for w in range(i[IP["W"]]):
+        step_world(w, act, f, i, f, b, fp, i, ALL_PHASES)
 
 
 @ti.kernel
-def step_phases_kernel(act: ti.types.ndarray(), fs: ti.types.ndarray(), is_: ti.types.ndarray(),
-                       fo: ti.types.ndarray(), bo: ti.types.ndarray(), fp: ti.types.ndarray(),
-                       ip: ti.types.ndarray(), serial: ti.template(), phases: ti.template()):
+def step_phases_kernel(act: ti.types.ndarray(), f: ti.types.ndarray(), i: ti.types.ndarray(), b: ti.types.ndarray(),
+                       fp: ti.types.ndarray(), serial: ti.template(), phases: ti.template()):
     """step_kernel with only the `phases` (a PH_* mask) compiled in: for profiling alone."""
     if ti.static(serial):
         ti.loop_config(serialize=True)
-    for w in range(ip[IP["W"]]):
-        step_world(w, act, fs, is_, fo, bo, fp, ip, phases)
+    for w in range(i[IP["W"]]):
+        step_world(w, act, f, i, f, b, fp, i, phases)

@@ -65,10 +65,11 @@ class RelayEnv:
         self._kernels = world
         self.device = torch.device("cuda" if arch == "cuda" else "cpu")
         self.layout = Layout(config, W)
-        dtypes = {"fs": torch.float32, "is_": torch.int32, "fo": torch.float32, "bo": torch.uint8}
+        dtypes = {"f": torch.float32, "i": torch.int32, "b": torch.uint8}
         self._buf = {b: torch.zeros(n, dtype=dtypes[b], device=self.device) for b, n in self.layout.sizes.items()}
         self._fp = torch.from_numpy(self.layout.float_params()).to(self.device)
-        self._ip = torch.from_numpy(self.layout.int_params()).to(self.device)
+        ip = torch.from_numpy(self.layout.int_params())
+        self._buf["i"][:len(ip)] = ip.to(self.device)  # the parameter block opens the int buffer
         self._flag = torch.zeros(1, dtype=torch.int32, device=self.device)
         self._serial = W < SERIAL_BELOW
         self.obs_dim, self.state_dim = config.obs_dim, config.state_dim
@@ -86,7 +87,7 @@ class RelayEnv:
         buf, off, shape = self.layout.regions[name]
         n = self.num_worlds * (int(np.prod(shape)) if shape else 1)
         t = self._buf[buf][off:off + n].view(self.num_worlds, *shape)
-        return t.view(torch.bool) if buf == "bo" else t
+        return t.view(torch.bool) if buf == "b" else t
 
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | list[int] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -131,7 +132,7 @@ class RelayEnv:
 
     def _args(self):
         b = self._buf
-        return b["fs"], b["is_"], b["fo"], b["bo"], self._fp, self._ip
+        return b["f"], b["i"], b["b"], self._fp
 
     # ------------------------------------------------------- state (views)
     @property
