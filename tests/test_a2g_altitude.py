@@ -10,6 +10,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from reference_helpers import place
 
 from tirelay import rng
 from tirelay.config import RelayConfig
@@ -17,8 +18,6 @@ from tirelay.env import RelayEnv
 from tirelay.reference import ReferenceEnv
 from tirelay.reference_parts import fspl_db, link_prob
 from tirelay.spec import obs_segments, state_segments
-
-from reference_helpers import place  # noqa: E402  (tests/ is on sys.path)
 
 # Al-Hourani, Kandeepan and Lardner (2014) as MODEL §13 tabulates it: a, b, eta_LoS, eta_NLoS.
 PAPER = {"suburban": (4.88, 0.43, 0.1, 21.0), "urban": (9.61, 0.16, 1.0, 20.0),

@@ -5,14 +5,10 @@ interfaces pass their own checkers with the wider action."""
 
 from __future__ import annotations
 
+import env_helpers
 import numpy as np
 import pytest
 import torch
-
-from tirelay.config import RelayConfig
-from tirelay.env import RelayEnv
-from tirelay.policies import make_policy
-from tirelay.spec import obs_segments, state_segments
 from tirelay.train.algos import make_learner
 from tirelay.train.checkpoint import TrainedPolicy, load_policy
 from tirelay.train.config import TrainConfig
@@ -21,27 +17,26 @@ from tirelay.train.networks.features import ObsFeatures, StateFeatures
 from tirelay.train.networks.models import make_actor
 from tirelay.train.runner import train
 
+from tirelay.config import RelayConfig
+from tirelay.env import RelayEnv
+from tirelay.spec import obs_segments, state_segments
+
 ENV = RelayConfig(n_uavs=2, n_ground=3, max_steps=12, altitude_mode="action")
 A = 4
-BASE = dict(worlds=8, rollout_steps=6, steps=8 * 6 * 2, hidden=16, epochs=1, minibatches=2, eval_worlds=2)
-OFFPOLICY = dict(warmup_steps=16, batch_size=16, buffer_size=96)
+BASE = {"worlds": 8, "rollout_steps": 6, "steps": 8 * 6 * 2, "hidden": 16, "epochs": 1, "minibatches": 2, "eval_worlds": 2}
+OFFPOLICY = {"warmup_steps": 16, "batch_size": 16, "buffer_size": 96}
 VARIANTS = {
-    "mappo": dict(algo="mappo"),
-    "mixgreedy-rich-shared": dict(algo="mixgreedy", features="rich", share_policy=True),
-    "set-kickstart-shield": dict(algo="mappo", encoder="set", pretrain="heuristic", pretrain_worlds=2,
-                                 pretrain_rounds=2, pretrain_epochs=1, shield=True),
+    "mappo": {"algo": "mappo"},
+    "mixgreedy-rich-shared": {"algo": "mixgreedy", "features": "rich", "share_policy": True},
+    "set-kickstart-shield": {"algo": "mappo", "encoder": "set", "pretrain": "heuristic", "pretrain_worlds": 2,
+                                 "pretrain_rounds": 2, "pretrain_epochs": 1, "shield": True},
     "masac": dict(algo="masac", **OFFPOLICY),
     "maddpg": dict(algo="maddpg", **OFFPOLICY),
 }
 
 
 def stepped_env(cfg: RelayConfig = ENV, worlds: int = 6, steps: int = 4) -> RelayEnv:
-    env = RelayEnv(cfg, worlds, seed=5)
-    env.reset()
-    policy = make_policy("random", cfg, seed=2)
-    for _ in range(steps):
-        env.step(policy(env))
-    return env
+    return env_helpers.stepped_env(cfg, worlds, steps, seed=5, policy_seed=2)
 
 
 def a_z(actor, env: RelayEnv) -> torch.Tensor:

@@ -5,27 +5,27 @@ from __future__ import annotations
 
 import math
 
+import env_helpers
 import pytest
 import torch
+from tirelay.train.config import TrainConfig
+from tirelay.train.networks.features import (
+    ObsFeatures,
+    StateFeatures,
+    distance_potential,
+)
+from tirelay.train.networks.models import make_actor, make_critic
 
 from tirelay.config import RelayConfig
 from tirelay.env import RelayEnv
 from tirelay.policies import make_policy
 from tirelay.spec import layout_table, obs_segments, segments_size, state_segments
-from tirelay.train.config import TrainConfig
-from tirelay.train.networks.features import ObsFeatures, StateFeatures, distance_potential
-from tirelay.train.networks.models import make_actor, make_critic
 
 CFG = RelayConfig(n_uavs=3, n_ground=5, n_nfz=(2, 4))
 
 
 def stepped_env(cfg: RelayConfig = CFG, worlds: int = 16, steps: int = 7) -> RelayEnv:
-    env = RelayEnv(cfg, worlds, seed=3)
-    env.reset()
-    policy = make_policy("random", cfg, seed=1)
-    for _ in range(steps):
-        env.step(policy(env))
-    return env
+    return env_helpers.stepped_env(cfg, worlds, steps, seed=3, policy_seed=1)
 
 
 def test_segments_cover_the_flat_vectors_in_order():
