@@ -43,6 +43,7 @@ FP = {name: i for i, name in enumerate(FP_FIELDS + FP_DERIVED)}
 # (buffer, name, per-world shape as a function of dims)
 _REGIONS = [
     # float32 state
+    ("f", "act", lambda d: (d["N"], d["A"])),  # this step's actions, copied in by the env
     ("f", "uav_pos", lambda d: (d["N"], 2)),
     ("f", "uav_alt", lambda d: (d["N"],)),
     ("f", "battery_mah", lambda d: (d["N"],)),
@@ -134,7 +135,7 @@ class Layout:
 
     def __post_init__(self) -> None:
         c, W = self.config, self.num_worlds
-        self.dims = {"N": c.n_uavs, "M": c.n_ground, "K": c.k_max, "C": c.explore_cells,
+        self.dims = {"N": c.n_uavs, "A": c.act_dim, "M": c.n_ground, "K": c.k_max, "C": c.explore_cells,
                      "D": c.obs_dim, "DS": c.state_dim}
         self.sizes = {"f": 0, "i": IP_SLOTS + _PAD, "b": 0}  # the int parameter block opens buffer i
         for buf, name, shape_fn in _REGIONS:

@@ -9,7 +9,7 @@ serves every config.
 from tirelay import rng as R
 from tirelay.kernels.layout import FP, IP
 from tirelay.kernels.links import air_air_links, air_ground_links, relay_connectivity
-from tirelay.kernels.regions import (ALT_ACTION, I_ALT_MODE, I_C, I_D, I_DS, I_K, I_K_HI, I_K_LO, I_M,
+from tirelay.kernels.regions import (ALT_ACTION, I_A, I_ALT_MODE, I_C, I_D, I_DS, I_K, I_K_HI, I_K_LO, I_M,
                                      I_MAX_STEPS, I_MODE, I_N, I_OBS_NFZ, I_TRIES, INF, MODE_BLOCK, MODE_DESTROY,
                                      OBS_AT, STATE_AT, O, f32, u8)
 from tirelay.kernels.rng import TWO_PI, draw_bits, uniform, world_key
@@ -175,7 +175,7 @@ def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.temp
 
 
 @ti.func
-def move_uavs(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template(), n_zones):
+def move_uavs(w, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template(), n_zones):
     """Movement, power, energy, NFZ test. Returns (alive0, inside, hovering, energy_mah, mean altitude of
     the UAVs still flying)."""
     N = ip[I_N]
@@ -192,9 +192,10 @@ def move_uavs(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo: 
         o = ip[O["uav_pos"]] + 2 * wi
         if bo[ip[O["alive"]] + wi] != 0:
             n_alive0 += 1
-            ax = ti.min(ti.max(ti.cast(act[w, i, 0], ti.f64), -mm), mm)
-            ay = ti.min(ti.max(ti.cast(act[w, i, 1], ti.f64), -mm), mm)
-            power = f32(ti.min(ti.max(ti.cast(act[w, i, 2], ti.f64), p_lo), p_hi))
+            oa = ip[O["act"]] + wi * ip[I_A]  # the actions, copied into the float buffer by the env
+            ax = ti.min(ti.max(ti.cast(fs[oa], ti.f64), -mm), mm)
+            ay = ti.min(ti.max(ti.cast(fs[oa + 1], ti.f64), -mm), mm)
+            power = f32(ti.min(ti.max(ti.cast(fs[oa + 2], ti.f64), p_lo), p_hi))
             px, py = fs[o], fs[o + 1]
             qx = f32(ti.min(ti.max(px + scale * ax, 0.0), 1.0))
             qy = f32(ti.min(ti.max(py + scale * ay, 0.0), 1.0))
@@ -202,7 +203,7 @@ def move_uavs(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo: 
             h_old = fs[o_alt]
             h_new = h_old
             if alt_ctl:  # the climb goes with the move (MODEL §13)
-                az = ti.min(ti.max(ti.cast(act[w, i, 3], ti.f64), -1.0), 1.0)
+                az = ti.min(ti.max(ti.cast(fs[oa + 3], ti.f64), -1.0), 1.0)
                 h_new = f32(ti.min(ti.max(h_old + climb * az, alt_lo), alt_hi))
             if mode == MODE_BLOCK and nfz_inside(fs, ip, w, n_zones, qx, qy) == 1:
                 qx, qy = px, py
@@ -303,7 +304,7 @@ ALL_PHASES = (1 << 8) - 1
 
 
 @ti.func
-def step_world(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(),
+def step_world(w, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(),
                fp: ti.template(), ip: ti.template(), phases: ti.template()):
     N = ip[I_N]
     t = is_[ip[O["t"]] + w]
@@ -313,7 +314,7 @@ def step_world(w, act: ti.template(), fs: ti.template(), is_: ti.template(), fo:
     n_alive0, n_inside, n_hover, energy, altitude = 0, 0, 0, 0.0, 0.0
     r_dist, r_comm, coverage, p_los, r_uav, conn, r_explore = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     if ti.static(phases & PH_MOVE):
-        n_alive0, n_inside, n_hover, energy, altitude = move_uavs(w, act, fs, is_, fo, bo, fp, ip, n_zones)
+        n_alive0, n_inside, n_hover, energy, altitude = move_uavs(w, fs, is_, fo, bo, fp, ip, n_zones)
     if ti.static(phases & PH_GPS):
         move_gps(w, key, fs, fp, ip)
     if ti.static(phases & PH_AIR_GROUND):
@@ -409,16 +410,18 @@ def finish_episode(w, length, fs: ti.template(), is_: ti.template(), fo: ti.temp
 
 
 @ti.kernel
-def count_non_finite(act: ti.types.ndarray(), flag: ti.types.ndarray()):
-    """flag[0] = number of non-finite action values (NaN or inf); serial, it is cheap."""
+def take_actions(act: ti.types.ndarray(), f: ti.types.ndarray(), i: ti.types.ndarray(), flag: ti.types.ndarray()):
+    """Copy a large action batch into f's `act` region in parallel (a torch copy of this size
+    would leave OpenMP threads spinning against the simulator's); flag[0] = non-finite values."""
     flag[0] = 0
-    ti.loop_config(serialize=True)
-    for w in range(act.shape[0]):
-        for i in range(act.shape[1]):
-            for k in range(act.shape[2]):
-                v = act[w, i, k]
-                if not (ti.abs(v) <= 3.0e38):  # false for NaN and +-inf
-                    flag[0] += 1
+    A = i[I_A]
+    for w, n in ti.ndrange(act.shape[0], act.shape[1]):
+        o = i[O["act"]] + (w * act.shape[1] + n) * A
+        for k in range(A):
+            v = act[w, n, k]
+            f[o + k] = v
+            if not (ti.abs(v) <= 3.0e38):  # false for NaN and +-inf
+                ti.atomic_add(flag[0], 1)
 
 
 @ti.kernel
@@ -434,20 +437,20 @@ def reset_kernel(f: ti.types.ndarray(), i: ti.types.ndarray(), b: ti.types.ndarr
 
 
 @ti.kernel
-def step_kernel(act: ti.types.ndarray(), f: ti.types.ndarray(), i: ti.types.ndarray(), b: ti.types.ndarray(),
-                fp: ti.types.ndarray(), serial: ti.template()):
-    """One step of every world, with same-step autoreset of finished ones."""
+def step_kernel(f: ti.types.ndarray(), i: ti.types.ndarray(), b: ti.types.ndarray(), fp: ti.types.ndarray(),
+                serial: ti.template()):
+    """One step of every world (actions in f's `act` region), with same-step autoreset of finished ones."""
     if ti.static(serial):
         ti.loop_config(serialize=True)
     for w in range(i[IP["W"]]):
-        step_world(w, act, f, i, f, b, fp, i, ALL_PHASES)
+        step_world(w, f, i, f, b, fp, i, ALL_PHASES)
 
 
 @ti.kernel
-def step_phases_kernel(act: ti.types.ndarray(), f: ti.types.ndarray(), i: ti.types.ndarray(), b: ti.types.ndarray(),
-                       fp: ti.types.ndarray(), serial: ti.template(), phases: ti.template()):
+def step_phases_kernel(f: ti.types.ndarray(), i: ti.types.ndarray(), b: ti.types.ndarray(), fp: ti.types.ndarray(),
+                       serial: ti.template(), phases: ti.template()):
     """step_kernel with only the `phases` (a PH_* mask) compiled in: for profiling alone."""
     if ti.static(serial):
         ti.loop_config(serialize=True)
     for w in range(i[IP["W"]]):
-        step_world(w, act, f, i, f, b, fp, i, phases)
+        step_world(w, f, i, f, b, fp, i, phases)

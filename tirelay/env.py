@@ -107,28 +107,30 @@ class RelayEnv:
 
     def step(self, actions: torch.Tensor) -> StepResult:
         """Advance every world one step; finished worlds reset in the same step."""
-        check_action_shape(actions, self.num_worlds, self.config.n_uavs, self.config.act_dim)
-        if actions.dtype != torch.float32 or not actions.is_contiguous() or actions.device != self.device:
-            actions = actions.to(device=self.device, dtype=torch.float32).contiguous()
-        if actions.requires_grad:
-            actions = actions.detach()  # Taichi would allocate a .grad for it
-        if self.config.check_actions and not self._all_finite(actions):
-            raise_non_finite(actions)  # before any world moved
-        self._kernels.step_kernel(actions, *self._args(), self._serial)
+        self._take_actions(actions)
+        self._kernels.step_kernel(*self._args(), self._serial)
         return self._result
+
+    def _take_actions(self, actions: torch.Tensor) -> None:
+        """Copy the actions (any float dtype and device) into the float buffer's `act` region,
+        one kernel argument fewer than passing them (each costs launch time); check them."""
+        check_action_shape(actions, self.num_worlds, self.config.n_uavs, self.config.act_dim)
+        act = self._views["act"]
+        if act.numel() < TORCH_PARALLEL_GRAIN:
+            act.copy_(actions.detach())
+            finite = not self.config.check_actions or bool(torch.isfinite(act).all())
+        else:  # in a kernel: a parallel torch op would leave OpenMP threads spinning against Taichi's
+            actions = actions.detach().to(device=self.device, dtype=torch.float32).contiguous()
+            self._kernels.take_actions(actions, self._buf["f"], self._buf["i"], self._flag)
+            finite = not self.config.check_actions or self._flag[0].item() == 0
+        if not finite:
+            raise_non_finite(act)  # before any world moved
 
     def profile_step(self, actions: torch.Tensor, phases: int) -> None:
         """The step with only `phases` compiled in (a mask of `tirelay.kernels.world.PH_*`), for
         timing phases (`tirelay bench env --profile`): the result is not a valid step."""
-        self._kernels.step_phases_kernel(actions, *self._args(), self._serial, phases)
-
-    def _all_finite(self, actions: torch.Tensor) -> bool:
-        if actions.numel() < TORCH_PARALLEL_GRAIN:
-            return bool(torch.isfinite(actions).all())
-        # Large batches in a kernel: a parallel torch op would leave OpenMP threads
-        # spinning, competing with the simulator's threads for the cores.
-        self._kernels.count_non_finite(actions, self._flag)
-        return self._flag[0].item() == 0
+        self._take_actions(actions)
+        self._kernels.step_phases_kernel(*self._args(), self._serial, phases)
 
     def _args(self):
         b = self._buf
