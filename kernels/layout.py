@@ -1,14 +1,15 @@
 """Where every quantity lives in the env's flat buffers, and the parameter block.
 
 Three flat buffers hold everything, since each kernel argument costs launch time (about
-12 µs per torch tensor here, most of a one-world step): `f` float32 (state and outputs),
-`i` int32 (the int parameter block `ip` at offset 0, then state, scratch and outputs) and
-`b` uint8 flags; float parameters come in the float64 block `fp`. A region `name` of
+12 µs per torch tensor here, most of a one-world step): `f` float32 (this step's actions,
+state and outputs), `i` int32 (the int parameter block `ip` at offset 0, the float64
+parameters as int32 pairs after it, read with `regions.fpv`, then state, scratch and
+outputs) and `b` uint8 flags. A region `name` of
 per-world shape `shape` occupies a contiguous block of `W * prod(shape)` elements, so
 `buffer[off:off + W*size].view(W, *shape)` is a contiguous zero-copy view. The kernels'
 functions name the float buffer `fs` where they read state and `fo` where they write
 outputs, and the int buffer `is_` / `ip`: the same arrays under the names of their roles.
-Offsets and sizes sit in `ip` at the `IP` slots, float parameters in `fp` at the `FP` slots.
+Offsets and sizes sit in `ip` at the `IP` slots, float parameters at the `FP` slots (`fpv`).
 """
 
 from __future__ import annotations
@@ -137,7 +138,8 @@ class Layout:
         c, W = self.config, self.num_worlds
         self.dims = {"N": c.n_uavs, "A": c.act_dim, "M": c.n_ground, "K": c.k_max, "C": c.explore_cells,
                      "D": c.obs_dim, "DS": c.state_dim}
-        self.sizes = {"f": 0, "i": IP_SLOTS + _PAD, "b": 0}  # the int parameter block opens buffer i
+        # the int parameter block opens buffer i, then the float64 parameters as int32 pairs
+        self.sizes = {"f": 0, "i": IP_SLOTS + 2 * len(FP) + _PAD, "b": 0}
         for buf, name, shape_fn in _REGIONS:
             shape = tuple(shape_fn(self.dims))
             self.regions[name] = (buf, self.sizes[buf], shape)

@@ -7,7 +7,7 @@ Taichi twins of `link_probs_ug`, `link_probs_uu` and `relay_connectivity` in
 from tirelay import rng as R
 from tirelay.kernels.layout import FP
 from tirelay.kernels.physics import DEG_PER_RAD, fspl_db, fspl_rayleigh_db, link_prob, los_probability, shadowing_db
-from tirelay.kernels.regions import ALT_ACTION, CHANNEL_A2G, INF, I_ALT_MODE, I_CHANNEL, I_M, I_N, O, f32, u8
+from tirelay.kernels.regions import ALT_ACTION, fpv, CHANNEL_A2G, INF, I_ALT_MODE, I_CHANNEL, I_M, I_N, O, f32, u8
 from tirelay.kernels.rng import draw_bits, normal, uniform
 from tirelay.kernels.runtime import ti
 
@@ -16,14 +16,14 @@ from tirelay.kernels.runtime import ti
 def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template()):
     """UAV-GP links. Returns (r_dist, r_comm, coverage, mean P_LoS over the live UAVs' links)."""
     N, M = ip[I_N], ip[I_M]
-    area, alt = fp[FP["area_m"]], fp[FP["uav_altitude_m"]]
+    area, alt = fpv(fp, FP["area_m"]), fpv(fp, FP["uav_altitude_m"])
     a2g, alt_ctl = ip[I_CHANNEL] == CHANNEL_A2G, ip[I_ALT_MODE] == ALT_ACTION
-    los_a, los_b = fp[FP["los_a"]], fp[FP["los_b"]]
-    eta_los, eta_nlos = fp[FP["eta_los_db"]], fp[FP["eta_nlos_db"]]
-    sigma_los, sigma_nlos = fp[FP["sigma_los_db"]], fp[FP["sigma_nlos_db"]]
+    los_a, los_b = fpv(fp, FP["los_a"]), fpv(fp, FP["los_b"])
+    eta_los, eta_nlos = fpv(fp, FP["eta_los_db"]), fpv(fp, FP["eta_nlos_db"])
+    sigma_los, sigma_nlos = fpv(fp, FP["sigma_los_db"]), fpv(fp, FP["sigma_nlos_db"])
     o_alt = ip[O["uav_alt"]] + w * N
-    fspl_c, sigma, g_ant = fp[FP["fspl_const_db"]], fp[FP["sigma_ag_db"]], fp[FP["g_ant_db"]]
-    th, sc, thr = fp[FP["rssi_th_dbm"]], fp[FP["rssi_scale_db"]], fp[FP["link_threshold"]]
+    fspl_c, sigma, g_ant = fpv(fp, FP["fspl_const_db"]), fpv(fp, FP["sigma_ag_db"]), fpv(fp, FP["g_ant_db"])
+    th, sc, thr = fpv(fp, FP["rssi_th_dbm"]), fpv(fp, FP["rssi_scale_db"]), fpv(fp, FP["link_threshold"])
     o_pos, o_gp = ip[O["uav_pos"]] + w * N * 2, ip[O["gp_pos"]] + w * M * 2
     o_act = ip[O["scratch_active"]] + w * N
     n_active = 0
@@ -78,7 +78,7 @@ def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.templ
         comm_sum += best_p
     r_dist, r_comm, mean_p_los = 0.0, 0.0, 0.0
     if n_active > 0:
-        d_safe, d_max = fp[FP["d_safe_ag_m"]], fp[FP["d_max_ag_m"]]
+        d_safe, d_max = fpv(fp, FP["d_safe_ag_m"]), fpv(fp, FP["d_max_ag_m"])
         r_dist = ti.min(ti.max((d_max - dist_sum / M) / (d_max - d_safe), 0.0), 1.0)
         r_comm = comm_sum / M
         mean_p_los = p_los_sum / (n_active * M)
@@ -89,9 +89,9 @@ def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.templ
 def air_air_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template()) -> ti.f64:
     """UAV-UAV links (weaker direction counts). Returns r_uav."""
     N = ip[I_N]
-    area, fspl_c, sigma, g_ant = fp[FP["area_m"]], fp[FP["fspl_const_db"]], fp[FP["sigma_aa_db"]], fp[FP["g_ant_db"]]
-    th, sc, thr = fp[FP["rssi_th_dbm"]], fp[FP["rssi_scale_db"]], fp[FP["link_threshold"]]
-    d_safe, d_max = fp[FP["d_safe_uu_m"]], fp[FP["d_max_uu_m"]]
+    area, fspl_c, sigma, g_ant = fpv(fp, FP["area_m"]), fpv(fp, FP["fspl_const_db"]), fpv(fp, FP["sigma_aa_db"]), fpv(fp, FP["g_ant_db"])
+    th, sc, thr = fpv(fp, FP["rssi_th_dbm"]), fpv(fp, FP["rssi_scale_db"]), fpv(fp, FP["link_threshold"])
+    d_safe, d_max = fpv(fp, FP["d_safe_uu_m"]), fpv(fp, FP["d_max_uu_m"])
     o_pos, o_act, o_pow = ip[O["uav_pos"]] + w * N * 2, ip[O["scratch_active"]] + w * N, ip[O["power_dbm"]] + w * N
     alt_ctl, o_alt = ip[I_ALT_MODE] == ALT_ACTION, ip[O["uav_alt"]] + w * N
     o_p, o_l = ip[O["p_uu"]] + w * N * N, ip[O["link_uu"]] + w * N * N

@@ -4,7 +4,7 @@
 `OBS_AT[segment]` / `STATE_AT[segment]` hold where a segment of tirelay.spec starts.
 """
 
-from tirelay.kernels.layout import IP
+from tirelay.kernels.layout import IP, IP_SLOTS
 from tirelay.kernels.runtime import ti
 
 MODE_BLOCK = 1
@@ -32,3 +32,12 @@ def f32(x):
 @ti.func
 def u8(x):
     return ti.cast(x, ti.u8)
+
+
+@ti.func
+def fpv(i: ti.template(), slot) -> ti.f64:
+    """Float parameter `slot` (FP): a float64 stored as two int32 words right after the int
+    parameter block, so the parameters travel in the int buffer (one kernel argument fewer)."""
+    lo = ti.cast(ti.cast(i[IP_SLOTS + 2 * slot], ti.u32), ti.u64)
+    hi = ti.cast(ti.cast(i[IP_SLOTS + 2 * slot + 1], ti.u32), ti.u64)
+    return ti.bit_cast((hi << ti.u64(32)) | lo, ti.f64)

@@ -11,7 +11,7 @@ from tirelay.kernels.layout import FP, IP
 from tirelay.kernels.links import air_air_links, air_ground_links, relay_connectivity
 from tirelay.kernels.regions import (ALT_ACTION, I_A, I_ALT_MODE, I_C, I_D, I_DS, I_K, I_K_HI, I_K_LO, I_M,
                                      I_MAX_STEPS, I_MODE, I_N, I_OBS_NFZ, I_TRIES, INF, MODE_BLOCK, MODE_DESTROY,
-                                     OBS_AT, STATE_AT, O, f32, u8)
+                                     OBS_AT, STATE_AT, O, f32, fpv, u8)
 from tirelay.kernels.rng import TWO_PI, draw_bits, uniform, world_key
 from tirelay.kernels.runtime import ti
 from tirelay.spec import (ACC_ALTITUDE, ACC_CONNECTIVITY, ACC_COVERAGE, ACC_ENERGY, ACC_NFZ, ACC_P_LOS, ACC_RETURN,
@@ -41,7 +41,7 @@ def reset_world(w, fs: ti.template(), is_: ti.template(), bo: ti.template(), fp:
         u = uniform(draw_bits(key, R.S_NFZ_COUNT, 0))
         n_zones = lo + ti.min(ti.cast(ti.floor(u * (hi - lo + 1)), ti.i32), hi - lo)
     is_[ip[O["nfz_count"]] + w] = n_zones
-    r_min, r_max = fp[FP["nfz_r_min"]], fp[FP["nfz_r_max"]]
+    r_min, r_max = fpv(fp, FP["nfz_r_min"]), fpv(fp, FP["nfz_r_max"])
     for k in range(K):
         o = ip[O["nfz"]] + (w * K + k) * 3
         if k < n_zones:
@@ -67,15 +67,15 @@ def reset_world(w, fs: ti.template(), is_: ti.template(), bo: ti.template(), fp:
         o = ip[O["uav_pos"]] + (w * N + i) * 2
         fs[o] = x
         fs[o + 1] = y
-        fs[ip[O["uav_alt"]] + w * N + i] = f32(fp[FP["uav_altitude_m"]])
-        fs[ip[O["battery_mah"]] + w * N + i] = f32(fp[FP["battery_mah"]])
-        fs[ip[O["power_dbm"]] + w * N + i] = f32(fp[FP["power_min_dbm"]])
+        fs[ip[O["uav_alt"]] + w * N + i] = f32(fpv(fp, FP["uav_altitude_m"]))
+        fs[ip[O["battery_mah"]] + w * N + i] = f32(fpv(fp, FP["battery_mah"]))
+        fs[ip[O["power_dbm"]] + w * N + i] = f32(fpv(fp, FP["power_min_dbm"]))
         bo[ip[O["alive"]] + w * N + i] = u8(1)
     for j in range(M):
         o = ip[O["gp_pos"]] + (w * M + j) * 2
         fs[o] = f32(uniform(draw_bits(key, R.S_GP_X, j)))
         fs[o + 1] = f32(uniform(draw_bits(key, R.S_GP_Y, j)))
-        speed = f32(uniform(draw_bits(key, R.S_GP_SPEED, j)) * fp[FP["gp_max_speed"]])
+        speed = f32(uniform(draw_bits(key, R.S_GP_SPEED, j)) * fpv(fp, FP["gp_max_speed"]))
         heading = TWO_PI * uniform(draw_bits(key, R.S_GP_HEADING, j))
         fs[ip[O["gp_speed"]] + w * M + j] = speed
         ov = ip[O["gp_vel"]] + (w * M + j) * 2
@@ -94,13 +94,13 @@ def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.temp
     N, M, K, D, DS = ip[I_N], ip[I_M], ip[I_K], ip[I_D], ip[I_DS]
     n_zones = is_[ip[O["nfz_count"]] + w]
     t_frac = f32(ti.cast(is_[ip[O["t"]] + w], ti.f64) / ti.cast(ip[I_MAX_STEPS], ti.f64))
-    p_lo, p_hi, cap = fp[FP["power_min_dbm"]], fp[FP["power_max_dbm"]], fp[FP["battery_mah"]]
+    p_lo, p_hi, cap = fpv(fp, FP["power_min_dbm"]), fpv(fp, FP["power_max_dbm"]), fpv(fp, FP["battery_mah"])
     o_pos, o_gp, o_nfz = ip[O["uav_pos"]] + w * N * 2, ip[O["gp_pos"]] + w * M * 2, ip[O["nfz"]] + w * K * 3
     o_alive, o_cov = ip[O["alive"]] + w * N, ip[O["covered"]] + w * M
     o_taken = ip[O["scratch_taken"]] + w * K
     n_slots = ip[I_OBS_NFZ]
     alt_ctl, o_alt = ip[I_ALT_MODE] == ALT_ACTION, ip[O["uav_alt"]] + w * N
-    alt_lo, alt_span = fp[FP["alt_min_m"]], fp[FP["alt_max_m"]] - fp[FP["alt_min_m"]]
+    alt_lo, alt_span = fpv(fp, FP["alt_min_m"]), fpv(fp, FP["alt_max_m"]) - fpv(fp, FP["alt_min_m"])
     for i in range(N):
         ob = ip[O["obs"]] + (w * N + i) * D
         if bo[o_alive + i] == 0:
@@ -180,10 +180,10 @@ def move_uavs(w, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: t
     the UAVs still flying)."""
     N = ip[I_N]
     mode = ip[I_MODE]
-    mm, scale = fp[FP["move_max"]], fp[FP["uav_speed_scale"]]
-    p_lo, p_hi, area = fp[FP["power_min_dbm"]], fp[FP["power_max_dbm"]], fp[FP["area_m"]]
+    mm, scale = fpv(fp, FP["move_max"]), fpv(fp, FP["uav_speed_scale"])
+    p_lo, p_hi, area = fpv(fp, FP["power_min_dbm"]), fpv(fp, FP["power_max_dbm"]), fpv(fp, FP["area_m"])
     alt_ctl = ip[I_ALT_MODE] == ALT_ACTION
-    climb, alt_lo, alt_hi = fp[FP["climb_max_m"]], fp[FP["alt_min_m"]], fp[FP["alt_max_m"]]
+    climb, alt_lo, alt_hi = fpv(fp, FP["climb_max_m"]), fpv(fp, FP["alt_min_m"]), fpv(fp, FP["alt_max_m"])
     n_alive0, n_inside, n_hover, n_active = 0, 0, 0, 0
     energy, alt_sum = 0.0, 0.0
     for i in range(N):
@@ -212,9 +212,9 @@ def move_uavs(w, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: t
             dy = ti.cast(qy, ti.f64) - py
             moved = ti.sqrt(dx * dx + dy * dy)
             climbed = ti.max(ti.cast(h_new, ti.f64) - h_old, 0.0)
-            e = (fp[FP["e_hover_mah"]] + fp[FP["k_move_mah_per_m"]] * (moved * area)
-                 + fp[FP["k_climb_mah_per_m"]] * climbed
-                 + fp[FP["k_comm_mah_per_w"]] * (10.0 ** (ti.cast(power, ti.f64) / 10.0) / 1000.0))
+            e = (fpv(fp, FP["e_hover_mah"]) + fpv(fp, FP["k_move_mah_per_m"]) * (moved * area)
+                 + fpv(fp, FP["k_climb_mah_per_m"]) * climbed
+                 + fpv(fp, FP["k_comm_mah_per_w"]) * (10.0 ** (ti.cast(power, ti.f64) / 10.0) / 1000.0))
             fs[o_alt] = h_new
             energy += e
             ob = ip[O["battery_mah"]] + wi
@@ -223,7 +223,7 @@ def move_uavs(w, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: t
             fs[o + 1] = qy
             fs[ip[O["power_dbm"]] + wi] = power
             fo[ip[O["power_out"]] + wi] = power
-            if moved < fp[FP["hover_eps"]]:
+            if moved < fpv(fp, FP["hover_eps"]):
                 n_hover += 1
             inside = nfz_inside(fs, ip, w, n_zones, qx, qy)
             n_inside += inside
@@ -232,7 +232,7 @@ def move_uavs(w, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: t
                 active = 0
             if active == 1:
                 n_active += 1
-                alt_sum += ti.cast(h_new, ti.f64) if alt_ctl else fp[FP["uav_altitude_m"]]
+                alt_sum += ti.cast(h_new, ti.f64) if alt_ctl else fpv(fp, FP["uav_altitude_m"])
         else:
             fs[ip[O["power_dbm"]] + wi] = f32(0.0)
             fo[ip[O["power_out"]] + wi] = f32(0.0)
@@ -246,7 +246,7 @@ def move_uavs(w, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: t
 @ti.func
 def move_gps(w, key, fs: ti.template(), fp: ti.template(), ip: ti.template()):
     M = ip[I_M]
-    turn_prob = fp[FP["gp_turn_prob"]]
+    turn_prob = fpv(fp, FP["gp_turn_prob"])
     for j in range(M):
         o = ip[O["gp_pos"]] + (w * M + j) * 2
         ov = ip[O["gp_vel"]] + (w * M + j) * 2
@@ -325,13 +325,13 @@ def step_world(w, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: 
         conn = relay_connectivity(w, is_, bo, ip)
     if ti.static(phases & PH_REWARD):
         r_explore = explore_reward(w, fs, is_, ip)
-    p_energy = energy / N / (fp[FP["battery_mah"]] / ip[I_MAX_STEPS])
+    p_energy = energy / N / (fpv(fp, FP["battery_mah"]) / ip[I_MAX_STEPS])
     denom = ti.cast(ti.max(n_alive0, 1), ti.f64)
     p_nfz = n_inside / denom
     p_hover = n_hover / denom
-    reward = (fp[FP["w_dist"]] * r_dist + fp[FP["w_comm"]] * r_comm + fp[FP["w_explore"]] * r_explore
-              - fp[FP["w_energy"]] * p_energy - fp[FP["w_nfz"]] * p_nfz - fp[FP["w_hover"]] * p_hover
-              + fp[FP["w_uav"]] * r_uav)
+    reward = (fpv(fp, FP["w_dist"]) * r_dist + fpv(fp, FP["w_comm"]) * r_comm + fpv(fp, FP["w_explore"]) * r_explore
+              - fpv(fp, FP["w_energy"]) * p_energy - fpv(fp, FP["w_nfz"]) * p_nfz - fpv(fp, FP["w_hover"]) * p_hover
+              + fpv(fp, FP["w_uav"]) * r_uav)
 
     # termination
     live = 0
@@ -425,32 +425,30 @@ def take_actions(act: ti.types.ndarray(), f: ti.types.ndarray(), i: ti.types.nda
 
 
 @ti.kernel
-def reset_kernel(f: ti.types.ndarray(), i: ti.types.ndarray(), b: ti.types.ndarray(), fp: ti.types.ndarray(),
-                 serial: ti.template()):
+def reset_kernel(f: ti.types.ndarray(), i: ti.types.ndarray(), b: ti.types.ndarray(), serial: ti.template()):
     """Reset every world (episode counters already set by the caller). f, i, b: the env's
     float, int (parameter block first) and flag buffers (layout.py)."""
     if ti.static(serial):
         ti.loop_config(serialize=True)
     for w in range(i[IP["W"]]):
-        reset_world(w, f, i, b, fp, i)
-        write_obs_state(w, 1, f, i, f, b, fp, i)
+        reset_world(w, f, i, b, i, i)
+        write_obs_state(w, 1, f, i, f, b, i, i)
 
 
 @ti.kernel
-def step_kernel(f: ti.types.ndarray(), i: ti.types.ndarray(), b: ti.types.ndarray(), fp: ti.types.ndarray(),
-                serial: ti.template()):
+def step_kernel(f: ti.types.ndarray(), i: ti.types.ndarray(), b: ti.types.ndarray(), serial: ti.template()):
     """One step of every world (actions in f's `act` region), with same-step autoreset of finished ones."""
     if ti.static(serial):
         ti.loop_config(serialize=True)
     for w in range(i[IP["W"]]):
-        step_world(w, f, i, f, b, fp, i, ALL_PHASES)
+        step_world(w, f, i, f, b, i, i, ALL_PHASES)
 
 
 @ti.kernel
-def step_phases_kernel(f: ti.types.ndarray(), i: ti.types.ndarray(), b: ti.types.ndarray(), fp: ti.types.ndarray(),
-                       serial: ti.template(), phases: ti.template()):
+def step_phases_kernel(f: ti.types.ndarray(), i: ti.types.ndarray(), b: ti.types.ndarray(), serial: ti.template(),
+                       phases: ti.template()):
     """step_kernel with only the `phases` (a PH_* mask) compiled in: for profiling alone."""
     if ti.static(serial):
         ti.loop_config(serialize=True)
     for w in range(i[IP["W"]]):
-        step_world(w, f, i, f, b, fp, i, phases)
+        step_world(w, f, i, f, b, i, i, phases)

@@ -67,9 +67,9 @@ class RelayEnv:
         self.layout = Layout(config, W)
         dtypes = {"f": torch.float32, "i": torch.int32, "b": torch.uint8}
         self._buf = {b: torch.zeros(n, dtype=dtypes[b], device=self.device) for b, n in self.layout.sizes.items()}
-        self._fp = torch.from_numpy(self.layout.float_params()).to(self.device)
-        ip = torch.from_numpy(self.layout.int_params())
-        self._buf["i"][:len(ip)] = ip.to(self.device)  # the parameter block opens the int buffer
+        # the int buffer opens with the parameters: int slots, then the float64 ones as int32 pairs
+        params = np.concatenate([self.layout.int_params(), self.layout.float_params().view(np.int32)])
+        self._buf["i"][:len(params)] = torch.from_numpy(params).to(self.device)
         self._flag = torch.zeros(1, dtype=torch.int32, device=self.device)
         self._serial = W < SERIAL_BELOW
         self.obs_dim, self.state_dim = config.obs_dim, config.state_dim
@@ -134,7 +134,7 @@ class RelayEnv:
 
     def _args(self):
         b = self._buf
-        return b["f"], b["i"], b["b"], self._fp
+        return b["f"], b["i"], b["b"]
 
     # ------------------------------------------------------- state (views)
     @property
