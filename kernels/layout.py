@@ -154,7 +154,7 @@ class Layout:
         lo, hi = c.nfz_range
         vals = {**self.dims, "OBS_NFZ": c.obs_nfz, "MODE": NFZ_MODES.index(c.nfz_mode),
                 "MAX_STEPS": c.max_steps, "SPAWN_TRIES": c.spawn_tries,
-                "K_LO": lo, "K_HI": hi, "A": c.act_dim, "CHANNEL": CHANNELS.index(c.channel),
+                "K_LO": lo, "K_HI": hi, "CHANNEL": CHANNELS.index(c.channel),
                 "ALT_MODE": ALTITUDE_MODES.index(c.altitude_mode), "W": self.num_worlds}
         for name in REGION_NAMES:
             vals[f"OFF_{name.upper()}"] = self.regions[name][1]

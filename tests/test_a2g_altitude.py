@@ -6,6 +6,7 @@ The NumPy reference is the model; the kernels are held to it in test_kernels_mat
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -71,9 +72,8 @@ def test_a_field_set_by_hand_wins_over_the_preset_and_survives_toml(tmp_path):
     ({"climb_max_m": 0.0}, "climb_max_m must be > 0"),
 ])
 def test_bad_channel_and_altitude_settings_are_refused_with_the_field_named(change, words):
-    with pytest.raises(ValueError, match=None) as e:
+    with pytest.raises(ValueError, match=re.escape(words)):
         RelayConfig(**change)
-    assert words in str(e.value)
 
 
 def test_altitude_control_adds_a_z_to_the_action_box_and_altitudes_to_obs_and_state():

@@ -96,7 +96,7 @@ class HeuristicPolicy:
         c = self.c
         levels = torch.linspace(c.alt_min_m, c.alt_max_m, self.alt_levels)  # (L,)
         h = (torch.cdist(q, gp) * c.area_m)[..., None]  # (W, N, M, 1)
-        loss = self._ground_loss_db(h, levels.expand_as(h.expand(*h.shape[:3], len(levels))))
+        loss = self._ground_loss_db(h, levels)  # (W, N, M, L) by broadcasting
         worst = torch.where(served[..., None], loss, torch.full_like(loss, -1e9)).amax(2)  # (W, N, L)
         best = levels[worst.argmin(-1)]
         return torch.where(served.any(2), best, alt)
