@@ -6,6 +6,7 @@ import numpy as np
 import torch
 
 from tirelay.config import RelayConfig
+from tirelay.kernels.launch import bind
 from tirelay.kernels.layout import Layout
 from tirelay.kernels.runtime import ensure_taichi
 from tirelay.rng import world_seeds
@@ -72,8 +73,11 @@ class RelayEnv:
         self._buf["i"][:len(params)] = torch.from_numpy(params).to(self.device)
         self._flag = torch.zeros(1, dtype=torch.int32, device=self.device)
         self._serial = W < SERIAL_BELOW
+        self._step_launch = bind(world.step_kernel, *self._args(), self._serial)
+        self._reset_launch = bind(world.reset_kernel, *self._args(), self._serial)
         self.obs_dim, self.state_dim = config.obs_dim, config.state_dim
         self._views = {name: self._view(name) for name in self.layout.regions}
+        self._act_np = self._views["act"].numpy() if self.device.type == "cpu" else None
         v = self._views
         self.info = {name: v[name] for name in _INFO_REGIONS}
         self.info["alive"] = v["alive_out"]
@@ -102,13 +106,13 @@ class RelayEnv:
             self._views["episode"].zero_()
         else:
             self._views["episode"].add_(1)
-        self._kernels.reset_kernel(*self._args(), self._serial)
+        self._reset_launch()
         return self._result.obs, self._result.state
 
     def step(self, actions: torch.Tensor) -> StepResult:
         """Advance every world one step; finished worlds reset in the same step."""
         self._take_actions(actions)
-        self._kernels.step_kernel(*self._args(), self._serial)
+        self._step_launch()
         return self._result
 
     def _take_actions(self, actions: torch.Tensor) -> None:
@@ -118,7 +122,9 @@ class RelayEnv:
         act = self._views["act"]
         if act.numel() < TORCH_PARALLEL_GRAIN:
             act.copy_(actions.detach())
-            finite = not self.config.check_actions or bool(torch.isfinite(act).all())
+            # numpy's isfinite on a view of the same memory: 1 µs where torch's takes 5 (small batches)
+            finite = not self.config.check_actions or bool(np.isfinite(self._act_np).all() if self._act_np is not None
+                                                           else torch.isfinite(act).all())
         else:  # in a kernel: a parallel torch op would leave OpenMP threads spinning against Taichi's
             actions = actions.detach().to(device=self.device, dtype=torch.float32).contiguous()
             self._kernels.take_actions(actions, self._buf["f"], self._buf["i"], self._flag)
