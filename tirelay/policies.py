@@ -101,7 +101,9 @@ class HeuristicPolicy:
         best = levels[worst.argmin(-1)]
         return torch.where(served.any(2), best, alt)
 
-    def __call__(self, env) -> torch.Tensor:
+    def __call__(self, env, shift: torch.Tensor | None = None) -> torch.Tensor:
+        """(W, N, A) actions; `shift` (W, N, A), a residual learner's correction of the plan in
+        env units: target position (map units), power (dB) and altitude (m) offsets."""
         c = self.c
         uav = env.uav_pos.detach().to("cpu", torch.float32)  # (W, N, 2)
         gp = env.gp_pos.detach().to("cpu", torch.float32)  # (W, M, 2)
@@ -123,6 +125,8 @@ class HeuristicPolicy:
             cent = torch.where(count[..., None] > 0, served, centre[:, None, :])
         swarm_centre = (cent * alive.float()[..., None]).sum(1, keepdim=True) / alive.float().sum(1).clamp_min(1)[:, None, None]
         target = cent + self.cohesion * (swarm_centre - cent)
+        if shift is not None:
+            target = (target + shift[..., :2]).clamp(0.0, 1.0)
 
         # step toward the target; orbit when there
         scale = c.uav_speed_scale
@@ -156,7 +160,10 @@ class HeuristicPolicy:
         alt = env.uav_alt.detach().to("cpu", torch.float32) if c.altitude_control else torch.full((W, N), c.uav_altitude_m)
         climb_m = torch.zeros(W, N)
         if c.altitude_control:
-            climb = ((self._best_altitude(q, gp, served_mask, alt) - alt) / c.climb_max_m).clamp(-1.0, 1.0)
+            goal = self._best_altitude(q, gp, served_mask, alt)
+            if shift is not None:
+                goal = goal + shift[..., 3]
+            climb = ((goal - alt) / c.climb_max_m).clamp(-1.0, 1.0)
             climb_m = climb * c.climb_max_m
             alt = (alt + climb_m).clamp(c.alt_min_m, c.alt_max_m)
 
@@ -172,6 +179,8 @@ class HeuristicPolicy:
         else:
             gp_loss = torch.where(served_mask, self._ground_loss_db(gp_h, alt[..., None]), torch.full_like(gp_h, -1e9)).amax(2)
             power = self._budget_power(torch.maximum(gp_loss, self._fspl_db(near_uav)))
+        if shift is not None:
+            power = power + shift[..., 2]
         # never spend faster than the battery can sustain until the episode ends
         steps_left = (c.max_steps - env.t.detach().to("cpu").float()).clamp_min(1.0)[:, None]
         moved_m = (q - uav).norm(dim=2) * c.area_m

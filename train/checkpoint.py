@@ -17,7 +17,7 @@ from tirelay.config import RelayConfig
 from tirelay.io import atomic_write_bytes
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
 from tirelay.train.networks.models import make_actor
-from tirelay.train.networks.shield import shield_moves
+from tirelay.train.networks.actions import env_actions
 from tirelay.train.networks.nets import Actor, copy_members
 
 FORMAT = "tirelay-train-checkpoint"
@@ -124,11 +124,8 @@ class TrainedPolicy:
         x = x.reshape(N, W, D) if not self.actor.shared else x.reshape(1, N * W, D)
         # every actor kind (MAPPO's Gaussian, MADDPG's, MASAC's) has mean() and sample()
         a = (self.actor.mean(x) if self.deterministic else self.actor.sample(x, self.gen)).view(N, W, -1)
-        low = torch.tensor(env.config.action_low)
-        span = torch.tensor(env.config.action_high) - low
-        act = (low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * span).transpose(0, 1)
-        if getattr(self.actor, "shield", False):
-            act = shield_moves(obs, act, env.config)
+        act = env_actions(a.transpose(0, 1), obs, env.config, getattr(self.actor, "shield", False),
+                          getattr(self.actor, "residual", 0.0), env)
         return act.contiguous()
 
 

@@ -134,6 +134,10 @@ class TrainConfig:
     shield: bool = False
     """Project each UAV's move out of the no-fly zones in its observation before the env sees it (part of the
     policy: training, evaluation and rendering; train/networks/shield.py)."""
+    residual: float = 0.0
+    """0: the actor's action is the action. R > 0: the actor learns a correction to the built-in heuristic's
+    action, heuristic + R x a x (half the action range), so training starts from the heuristic (residual policy
+    learning; the base reads the true world state like the heuristic; train/networks/actions.py)."""
 
     # --- Mix-Greedy exploration (Algorithm 1 lines 7-11, 16-17) ---
     eps: float | None = None
@@ -277,6 +281,11 @@ class TrainConfig:
         if self.algo in OFFPOLICY_ALGOS:
             need(self.encoder == "mlp" and self.features == "raw" and not self.shield,
                  f"{self.algo} uses the mlp encoder on raw inputs; encoder/features/shield apply to mixgreedy and mappo")
+        need(0.0 <= self.residual <= 2.0, f"residual must be in [0, 2] (a fraction of the action range), "
+             f"got {self.residual}")
+        need(self.residual == 0.0 or (self.algo not in OFFPOLICY_ALGOS and self.pretrain == "none"),
+             f"residual applies to mixgreedy and mappo without pretrain (its start is the heuristic already), "
+             f"got algo {self.algo!r}, pretrain {self.pretrain!r}")
         need(self.activation in ACTIVATIONS, f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
         for name in ("steps", "worlds", "seeds", "rollout_steps", "epochs", "minibatches", "hidden", "layers",
                      "pretrain_worlds", "pretrain_epochs", "pretrain_rounds",

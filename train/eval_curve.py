@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import torch
 
-from tirelay.train.networks.shield import shield_moves
+from tirelay.train.networks.actions import env_actions
 
 CURVE_SEED = 2_000_003  # training uses seed .. seed + S - 1, `tirelay eval` 1_000_003 and up
 CURVE_COLUMNS = ("eval_return", "eval_coverage", "eval_connectivity")
@@ -30,8 +30,7 @@ class EvalCurve:
         A = cfg.act_dim
         env = RelayEnv(cfg, S * We, seed=[CURVE_SEED] * S)  # replica s's block: the same worlds for all
         actor = learner.actor
-        low = torch.tensor(cfg.action_low)
-        span = torch.tensor(cfg.action_high) - low
+        shield, residual = getattr(actor, "shield", False), getattr(actor, "residual", 0.0)
         act = torch.zeros(S * We, N, A)
         finished = torch.zeros(S * We, dtype=torch.bool)
         sums = {k: torch.zeros(S * We) for k in CURVE_COLUMNS}
@@ -39,11 +38,8 @@ class EvalCurve:
                 "eval_connectivity": "episode_connectivity"}
         for _ in range(cfg.max_steps):
             obs = env.obs.view(S, We, N, -1).transpose(1, 2).reshape(actor.pop, -1, env.obs_dim)
-            a = actor.mean(obs).view(S, N, We, A).clamp(-1.0, 1.0)
-            scaled = (low + (a + 1.0) * 0.5 * span).transpose(1, 2)  # (S, We, N, A)
-            if getattr(actor, "shield", False):
-                scaled = shield_moves(env.obs.view(S, We, N, -1), scaled, cfg)
-            act.view(S, We, N, A).copy_(scaled)
+            a = actor.mean(obs).view(S, N, We, A).transpose(1, 2).reshape(S * We, N, A)
+            act.copy_(env_actions(a, env.obs, cfg, shield, residual, env))
             info = env.step(act).info
             first = info["done"] & ~finished
             for col, key in keys.items():

@@ -26,7 +26,7 @@ from tirelay.train.config import TrainConfig
 from tirelay.train.learners.explore import behaviour_log_prob, replace_actions
 from tirelay.train.networks.features import distance_potential, nfz_potential
 from tirelay.train.learners.gae import gae, next_values_for
-from tirelay.train.networks.shield import shield_moves
+from tirelay.train.networks.actions import env_actions
 from tirelay.train.networks.models import make_actor, make_critic
 from tirelay.train.networks.nets import clip_grad_norm_per_member, gaussian_log_prob, take
 from tirelay.train.learners.population import PopulationLearner
@@ -154,10 +154,8 @@ class MAPPO(PopulationLearner):
             ro.logp[:, :, t] = logp
             if tc.eps_correction == "mixture":
                 ro.logb[:, :, t] = behaviour_log_prob(logp, a, eps[t])
-            scaled = self.low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * self.span
-            if tc.shield:
-                scaled = shield_moves(obs, scaled, self.env_config)
-            self.env_act.view(S, Wr, N, A).copy_(scaled.transpose(1, 2))
+            self.env_act.copy_(env_actions(a.transpose(1, 2).reshape(S * Wr, N, A), env.obs, self.env_config,
+                                           tc.shield, tc.residual, env))
             t1 = time.perf_counter()
             res = env.step(self.env_act)
             t_env += time.perf_counter() - t1

@@ -20,7 +20,8 @@ def make_actor(seeds: int, env_cfg: RelayConfig, tc: TrainConfig) -> Actor | Set
         feats = None if tc.features == "raw" else ObsFeatures(tc.features, env_cfg)
         actor = Actor(seeds, env_cfg.n_uavs, env_cfg.obs_dim, tc.hidden, tc.layers, tc.activation,
                       tc.log_std_init, tc.share_policy, env_cfg.act_dim, features=feats)
-    actor.shield = tc.shield  # the zone shield is part of the policy (train/networks/shield.py)
+    actor.shield = tc.shield  # the zone shield and the heuristic residual are part of the policy
+    actor.residual = tc.residual  # (train/networks/actions.py)
     return actor
 
 
