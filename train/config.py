@@ -135,9 +135,10 @@ class TrainConfig:
     """Project each UAV's move out of the no-fly zones in its observation before the env sees it (part of the
     policy: training, evaluation and rendering; train/networks/shield.py)."""
     residual: float = 0.0
-    """0: the actor's action is the action. R > 0: the actor learns a correction to the built-in heuristic's
-    action, heuristic + R x a x (half the action range), so training starts from the heuristic (residual policy
-    learning; the base reads the true world state like the heuristic; train/networks/actions.py)."""
+    """0: the actor's action is the action. R > 0: the actor learns a correction of the built-in heuristic's
+    plan: its target position, power and altitude goal shifted by R x a x half their range, so training starts
+    at the heuristic (residual policy learning; the base reads the true world state, like the heuristic;
+    train/networks/actions.py)."""
 
     # --- Mix-Greedy exploration (Algorithm 1 lines 7-11, 16-17) ---
     eps: float | None = None
