@@ -10,7 +10,8 @@ into Taichi's runtime (~3 µs). Same kernel, same arguments, so the results are 
 (tests/test_kernel_launch.py).
 
 This reads Taichi's internals (`Kernel.compiled_kernels`, `Program.launch_kernel`, 1.7.x): where they
-are missing, `bind` falls back to the ordinary call, which is only slower.
+are missing, `bind` falls back to the ordinary call, which is only slower. CPU buffers only: on CUDA
+the ordinary call stays (untested here, and a GPU launch is not bound by Python the same way).
 """
 
 from __future__ import annotations
@@ -29,9 +30,9 @@ def bind(kernel, *args) -> Callable[[], None]:
     life (the env's buffers), then compile-time template values (the serial flag)."""
     n = next((k for k, a in enumerate(args) if not isinstance(a, torch.Tensor)), len(args))
     tensors = list(args[:n])
-    if any(isinstance(a, torch.Tensor) for a in args[n:]) or any(not t.is_contiguous() or t.requires_grad
-                                                                   for t in tensors):
-        return _ordinary(kernel, args)
+    if any(isinstance(a, torch.Tensor) for a in args[n:]) or any(
+            not t.is_contiguous() or t.requires_grad or t.device.type != "cpu" for t in tensors):
+        return _ordinary(kernel, args)  # CUDA launches keep Taichi's own path (its launcher rewrites contexts)
     try:
         from taichi.lang import impl
 
