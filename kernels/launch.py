@@ -2,11 +2,11 @@
 
 A Taichi kernel call re-derives everything about its arguments on every launch in Python: the
 template key, each torch tensor's contiguity, device, gradient and data pointer, a fresh launch
-context. For the step that is ~50 of the ~55 µs a one-world launch takes (measured on the 2-core
-VM: 3 torch arguments 49 µs, an empty kernel 9 µs). An env's buffers never move (`load_state_dict`
+context. For the step that is ~50 of the ~55 µs a one-world launch takes on the 2-core VM
+(`python docs/examples/launch_cost.py`). An env's buffers never move (`load_state_dict`
 copies into them), so `bind` does that work once: it compiles through the ordinary call path, keeps
 the compiled kernel and a launch context with the buffers' pointers, and each launch is one call
-into Taichi's runtime (~3 µs). Same kernel, same arguments, so the results are the same bit for bit
+into Taichi's runtime (3-4 µs). Same kernel, same arguments, so the results are the same bit for bit
 (tests/test_kernel_launch.py).
 
 This reads Taichi's internals (`Kernel.compiled_kernels`, `Program.launch_kernel`, 1.7.x): where they

@@ -50,7 +50,7 @@ def test_the_kickstart_clones_the_heuristic():
     learner = MAPPO(cfg, tc)
     env = RelayEnv(cfg, 64, seed=12345)  # worlds the pretraining never saw
     heur = make_policy("heuristic", cfg)
-    low, span = learner.low, learner.span
+    low, span = learner.action_map.low, learner.action_map.span
 
     def gap() -> float:
         env.reset()

@@ -15,7 +15,7 @@ from tirelay.train.config import TrainConfig
 from tirelay.train.eval_curve import CURVE_SEED, EvalCurve
 from tirelay.train.evaluate import evaluate
 from tirelay.train.learners.mappo import MAPPO
-from tirelay.train.networks.actions import env_actions, residual_half_range
+from tirelay.train.networks.actions import ActionMap, residual_half_range
 
 ENV = RelayConfig(n_uavs=3, n_ground=5, max_steps=12)
 BASE = dict(algo="mappo", worlds=8, rollout_steps=6, epochs=1, minibatches=1, hidden=16, steps=8 * 6 * 2,
@@ -43,7 +43,7 @@ def test_a_power_correction_moves_the_heuristic_power_by_r_times_half_the_range(
     a = torch.zeros(16, 3, ENV.act_dim)
     a[..., 2] = -0.5
     base = HeuristicPolicy(ENV)(env)
-    act = env_actions(a, obs, ENV, residual=0.3, env=env)
+    act = ActionMap(ENV, residual=0.3)(a, obs, env)
     want = base[..., 2] - 0.5 * 0.3 * residual_half_range(ENV)[2]
     free = (base[..., 2] < ENV.power_max_dbm - 1.0) & (want > ENV.power_min_dbm)  # no clamp, no battery cap
     assert free.sum() > 10
@@ -56,7 +56,7 @@ def test_a_target_correction_steers_the_uavs_toward_the_shifted_plan():
     a = torch.zeros(16, 3, ENV.act_dim)
     a[..., 0] = 1.0  # every target shifted east by 0.3 x 0.5 map units
     base = HeuristicPolicy(ENV)(env)
-    act = env_actions(a, env.obs, ENV, residual=0.3, env=env)
+    act = ActionMap(ENV, residual=0.3)(a, env.obs, env)
     assert bool((act[..., 0] >= base[..., 0] - 1e-6).all()) and bool((act[..., 0] > base[..., 0] + 1e-3).any())
 
 

@@ -17,7 +17,7 @@ from tirelay.config import RelayConfig
 from tirelay.io import atomic_write_bytes
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
 from tirelay.train.networks.models import make_actor
-from tirelay.train.networks.actions import env_actions
+from tirelay.train.networks.actions import ActionMap
 from tirelay.train.networks.nets import Actor, copy_members
 
 FORMAT = "tirelay-train-checkpoint"
@@ -97,6 +97,7 @@ class TrainedPolicy:
         self.config = env_config
         self.deterministic = deterministic
         self.gen = torch.Generator().manual_seed(seed)
+        self._to_env = None  # ActionMap of the env config last seen
 
     def _check(self, env) -> None:
         c = env.config
@@ -124,8 +125,9 @@ class TrainedPolicy:
         x = x.reshape(N, W, D) if not self.actor.shared else x.reshape(1, N * W, D)
         # every actor kind (MAPPO's Gaussian, MADDPG's, MASAC's) has mean() and sample()
         a = (self.actor.mean(x) if self.deterministic else self.actor.sample(x, self.gen)).view(N, W, -1)
-        act = env_actions(a.transpose(0, 1), obs, env.config, getattr(self.actor, "shield", False),
-                          getattr(self.actor, "residual", 0.0), env)
+        if self._to_env is None or self._to_env.cfg is not env.config:  # built once per env config
+            self._to_env = ActionMap.of_actor(self.actor, env.config)
+        act = self._to_env(a.transpose(0, 1), obs, env)
         return act.contiguous()
 
 

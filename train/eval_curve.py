@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import torch
 
-from tirelay.train.networks.actions import env_actions
+from tirelay.train.networks.actions import ActionMap
 
 CURVE_SEED = 2_000_003  # training uses seed .. seed + S - 1, `tirelay eval` 1_000_003 and up
 CURVE_COLUMNS = ("eval_return", "eval_coverage", "eval_connectivity")
@@ -30,7 +30,7 @@ class EvalCurve:
         A = cfg.act_dim
         env = RelayEnv(cfg, S * We, seed=[CURVE_SEED] * S)  # replica s's block: the same worlds for all
         actor = learner.actor
-        shield, residual = getattr(actor, "shield", False), getattr(actor, "residual", 0.0)
+        to_env = ActionMap.of_actor(actor, cfg)
         act = torch.zeros(S * We, N, A)
         finished = torch.zeros(S * We, dtype=torch.bool)
         sums = {k: torch.zeros(S * We) for k in CURVE_COLUMNS}
@@ -39,7 +39,7 @@ class EvalCurve:
         for _ in range(cfg.max_steps):
             obs = env.obs.view(S, We, N, -1).transpose(1, 2).reshape(actor.pop, -1, env.obs_dim)
             a = actor.mean(obs).view(S, N, We, A).transpose(1, 2).reshape(S * We, N, A)
-            act.copy_(env_actions(a, env.obs, cfg, shield, residual, env))
+            act.copy_(to_env(a, env.obs, env))
             info = env.step(act).info
             first = info["done"] & ~finished
             for col, key in keys.items():

@@ -26,7 +26,7 @@ from tirelay.train.config import TrainConfig
 from tirelay.train.learners.explore import behaviour_log_prob, replace_actions
 from tirelay.train.networks.features import distance_potential, nfz_potential
 from tirelay.train.learners.gae import gae, next_values_for
-from tirelay.train.networks.actions import env_actions
+from tirelay.train.networks.actions import ActionMap
 from tirelay.train.networks.models import make_actor, make_critic
 from tirelay.train.networks.nets import clip_grad_norm_per_member, gaussian_log_prob, take
 from tirelay.train.learners.population import PopulationLearner
@@ -104,8 +104,7 @@ class MAPPO(PopulationLearner):
         self.value_norm = ValueNorm(self.critic.pop, tc.value_norm_beta, enabled=tc.value_norm)
         self.iteration = 0
         self.env_steps = 0  # world-steps per replica so far
-        self.low = torch.tensor(env_config.action_low)
-        self.span = torch.tensor(env_config.action_high) - self.low
+        self.action_map = ActionMap(env_config, tc.shield, tc.residual)
         self.timings = {"env": 0.0, "policy": 0.0, "update": 0.0}
 
         self.ro = Rollout.zeros(S, N, T, Wr, D, Ds, self.A)
@@ -154,8 +153,7 @@ class MAPPO(PopulationLearner):
             ro.logp[:, :, t] = logp
             if tc.eps_correction == "mixture":
                 ro.logb[:, :, t] = behaviour_log_prob(logp, a, eps[t])
-            self.env_act.copy_(env_actions(a.transpose(1, 2).reshape(S * Wr, N, A), env.obs, self.env_config,
-                                           tc.shield, tc.residual, env))
+            self.env_act.copy_(self.action_map(a.transpose(1, 2).reshape(S * Wr, N, A), env.obs, env))
             t1 = time.perf_counter()
             res = env.step(self.env_act)
             t_env += time.perf_counter() - t1

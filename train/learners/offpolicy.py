@@ -27,6 +27,7 @@ from tirelay.env import RelayEnv
 from tirelay.train.config import TrainConfig
 from tirelay.train.learners.population import PopulationLearner
 from tirelay.train.learners.replay import ReplayBuffer
+from tirelay.train.networks.actions import ActionMap
 
 # off-policy diagnostics, NaN for MAPPO (metrics.csv columns after the LEARN ones)
 OFFPOLICY_COLUMNS = ("alpha", "q_mean", "noise_std")
@@ -78,8 +79,7 @@ class OffPolicyLearner(PopulationLearner):
         self.env_steps = 0  # world-steps per replica so far
         self.updates = 0  # gradient steps so far (the same for every replica)
         self.learn_steps = 0  # env steps (of all worlds) since learning began
-        self.low = torch.tensor(env_config.action_low)
-        self.span = torch.tensor(env_config.action_high) - self.low
+        self.action_map = ActionMap(env_config)
         self.timings = {"env": 0.0, "policy": 0.0, "update": 0.0}
         self._t, self._t_env = 0, 0.0  # step of the iteration, env seconds in it
 
@@ -142,7 +142,7 @@ class OffPolicyLearner(PopulationLearner):
         self._state.copy_(env.state.view(S, Wr, -1))
         self._alive.copy_(env.alive.view(S, Wr, N))
         a = self.act(self._obs)
-        scaled = self.low + (a + 1.0) * 0.5 * self.span
+        scaled = self.action_map.box(a)
         self._env_act.view(S, Wr, N, self.A).copy_(scaled)
         t1 = time.perf_counter()
         res = env.step(self._env_act)

@@ -41,7 +41,7 @@ def labelled_rollout(learner, round_: int) -> dict[str, torch.Tensor]:
     S, N, W, T = tc.seeds, cfg.n_uavs, tc.pretrain_worlds, cfg.max_steps
     env = RelayEnv(cfg, S * W, seed=[PRETRAIN_SEED + 7919 * round_ + s for s in tc.seed_list])
     heuristic = HeuristicPolicy(cfg)
-    actor = learner.actor
+    actor, amap = learner.actor, learner.action_map
     D, Ds, A = env.obs_dim, env.state_dim, cfg.act_dim
     obs = torch.zeros(S, N, T, W, D)
     act = torch.zeros(S, N, T, W, A)
@@ -56,10 +56,10 @@ def labelled_rollout(learner, round_: int) -> dict[str, torch.Tensor]:
         alive[:, :, t] = env.alive.view(S, W, N).transpose(1, 2)
         state[:, t] = env.state.view(S, W, Ds)
         a = heuristic(env)
-        act[:, :, t] = ((a - learner.low) / learner.span * 2.0 - 1.0).clamp(-1.0, 1.0).view(S, W, N, A).transpose(1, 2)
+        act[:, :, t] = ((a - amap.low) / amap.span * 2.0 - 1.0).clamp(-1.0, 1.0).view(S, W, N, A).transpose(1, 2)
         if round_ > 0:
             u = actor.mean(o.reshape(actor.pop, -1, D)).view(S, N, W, A).clamp(-1.0, 1.0)
-            a = (learner.low + (u + 1.0) * 0.5 * learner.span).transpose(1, 2).reshape(S * W, N, A)
+            a = amap.box(u).transpose(1, 2).reshape(S * W, N, A)
         res = env.step(a)
         reward[:, t] = res.reward.view(S, W)
         done[:, t] = res.info["done"].view(S, W)

@@ -34,17 +34,33 @@ def residual_half_range(cfg: RelayConfig) -> torch.Tensor:
     return torch.tensor(half)
 
 
-def env_actions(a: torch.Tensor, obs: torch.Tensor, cfg: RelayConfig, shield: bool = False,
-                residual: float = 0.0, env=None) -> torch.Tensor:
-    """a (W, N, A) normalised actions, obs (W, N, D) the same UAVs' observations, env the worlds they
-    act in (read by the residual's heuristic) -> (W, N, A) actions in env units."""
-    a = a.clamp(-1.0, 1.0)
-    if residual > 0.0:
-        act = HeuristicPolicy(cfg)(env, shift=residual * a * residual_half_range(cfg))
-    else:
-        low = torch.tensor(cfg.action_low)
-        span = torch.tensor(cfg.action_high) - low
-        act = low + (a + 1.0) * 0.5 * span
-    if shield:
-        act = shield_moves(obs, act, cfg)
-    return act
+class ActionMap:
+    """The actor's normalised actions -> env actions for one env config: built once (the box bounds,
+    the residual's scale and heuristic), called every step."""
+
+    def __init__(self, cfg: RelayConfig, shield: bool = False, residual: float = 0.0) -> None:
+        self.cfg, self.shield, self.residual = cfg, shield, residual
+        self.low = torch.tensor(cfg.action_low)
+        self.span = torch.tensor(cfg.action_high) - self.low
+        self.half_range = residual_half_range(cfg) if residual > 0.0 else None
+        self.heuristic = HeuristicPolicy(cfg) if residual > 0.0 else None
+
+    @classmethod
+    def of_actor(cls, actor, cfg: RelayConfig) -> "ActionMap":
+        """The map an actor was trained with (MAPPO's carry `shield` and `residual`; others neither)."""
+        return cls(cfg, getattr(actor, "shield", False), getattr(actor, "residual", 0.0))
+
+    def box(self, a: torch.Tensor) -> torch.Tensor:
+        """[-1, 1]^A -> the action box, nothing else."""
+        return self.low + (a.clamp(-1.0, 1.0) + 1.0) * 0.5 * self.span
+
+    def __call__(self, a: torch.Tensor, obs: torch.Tensor, env=None) -> torch.Tensor:
+        """a (W, N, A) normalised actions, obs (W, N, D) the same UAVs' observations, env the worlds they
+        act in (read by the residual's heuristic) -> (W, N, A) actions in env units."""
+        if self.residual > 0.0:
+            act = self.heuristic(env, shift=self.residual * a.clamp(-1.0, 1.0) * self.half_range)
+        else:
+            act = self.box(a)
+        if self.shield:
+            act = shield_moves(obs, act, self.cfg)
+        return act
