@@ -12,8 +12,9 @@ from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
 from tirelay.train.networks.nets import copy_members
 
 
-def make_learner(env_config: RelayConfig, tc: TrainConfig):
-    """The learner of `tc.algo`: `MAPPO` (mixgreedy, mappo), `MADDPG` or `MASAC`."""
+def make_learner(env_config: RelayConfig, tc: TrainConfig, lanes: int = 1):
+    """The learner of `tc.algo`: `MAPPO` (mixgreedy, mappo; its update on `lanes` threads), `MADDPG`
+    or `MASAC`."""
     if tc.algo == "maddpg":
         from tirelay.train.learners.maddpg import MADDPG
 
@@ -24,7 +25,7 @@ def make_learner(env_config: RelayConfig, tc: TrainConfig):
         return MASAC(env_config, tc)
     from tirelay.train.learners.mappo import MAPPO
 
-    return MAPPO(env_config, tc)
+    return MAPPO(env_config, tc, lanes=lanes)
 
 
 def offpolicy_actor(seeds: int, env_config: RelayConfig, tc: TrainConfig):

@@ -36,8 +36,9 @@ def bench_train(env_cfg: RelayConfig, algo: str, seeds: int, preset: str, iterat
     no_warmup = {"warmup_steps": 0} if algo in OFFPOLICY_ALGOS else {}
     fields = {"seeds": seeds, **no_warmup, **PRESETS[preset], "algo": algo, **(extra or {})}
     tc = TrainConfig.from_dict(fields)
-    set_threads(tc.threads)  # process-wide; 1 is far faster on a machine shared with other jobs
-    learner = make_learner(env_cfg, tc)
+    lanes = tc.algo not in OFFPOLICY_ALGOS
+    used = set_threads(tc.threads, lanes)  # process-wide; 1 is far faster on a machine shared with other jobs
+    learner = make_learner(env_cfg, tc, lanes=used if lanes and used >= 2 else 1)
     for _ in range(warmup):
         learner.iterate()
     before = dict(learner.timings)
@@ -63,7 +64,7 @@ def bench_train(env_cfg: RelayConfig, algo: str, seeds: int, preset: str, iterat
             "rollout_steps": tc.rollout_steps, "epochs": tc.epochs, "minibatches": tc.minibatches,
             "hidden": tc.hidden, "share_policy": tc.share_policy, "iterations": iterations,
             "batch_size": tc.batch_size, "updates_per_step": tc.updates_per_step,
-            "torch_threads": torch.get_num_threads(),
+            "torch_threads": torch.get_num_threads(), "update_lanes": getattr(learner, "lanes", 1),
             "world_steps": steps, "wall_s": wall, "cpu_s": cpu, "world_steps_per_s": steps / wall,
             "world_steps_per_cpu_s": steps / cpu,
             "per_replica_world_steps_per_s": steps / wall / seeds,
@@ -89,7 +90,9 @@ def format_bench(results: list[dict]) -> str:
         e = r.get("efficiency")
         if not e:
             continue
-        line = (f"seeds={r['seeds']}: update {e['update_gflop']:.2f} GFLOP per iteration at "
+        lanes = r.get("update_lanes", 1)
+        how = f"in {lanes} lanes (one torch thread each) " if lanes > 1 else ""
+        line = (f"seeds={r['seeds']}: update {how}{e['update_gflop']:.2f} GFLOP per iteration at "
                 f"{e['update_gflops_achieved']:.1f} GFLOP/s, rollout policy {e['rollout_gflop']:.2f} GFLOP at "
                 f"{e['rollout_policy_gflops_achieved']:.1f} GFLOP/s")
         if "roofline_gflops_1_thread" in e:

@@ -197,10 +197,12 @@ class TrainConfig:
     tensorboard: bool = False
     """Also write TensorBoard events (needs the tensorboard package)."""
     threads: int = 1
-    """torch intra-op threads (0 = torch's default, one per core; -1 = auto: 2 when the machine is
-    otherwise idle, else 1). 1 by default: with more, torch's OpenMP workers spin between ops and
-    compete with the simulator's threads and other jobs (5.6-8.7x slower measured on a shared
-    2-core machine; 1.4x faster on the quiet one, docs/training.md)."""
+    """Threads for training (0 = torch's default intra-op threads, one per core; -1 = auto: 2 when
+    the machine is otherwise idle, else 1). MAPPO and Mix-Greedy MAPPO with 2+ split each minibatch's
+    gradient over that many update lanes of one torch thread each (the same loss summed in another
+    order); MASAC and MADDPG use them as torch intra-op threads. 1 by default: bit-reproducible, and
+    with more, threads compete with the simulator's and other jobs (torch's intra-op threads were
+    5.6-8.7x slower on a shared 2-core machine, docs/training.md)."""
 
     def __post_init__(self) -> None:
         eps = self.eps if self.eps is not None else (PAPER_EPS if self.algo == "mixgreedy" else 0.0)

@@ -24,6 +24,19 @@ def count_flops(fn) -> int:
     return int(counter.get_total_flops())
 
 
+def update_flops(learner) -> int:
+    """Matmul FLOPs of one update of `learner` (it runs one). The counter sees only its own
+    thread's ops, so MAPPO's lanes (the same matmuls, split over threads) run as one meanwhile."""
+    lanes = getattr(learner, "lanes", 1)
+    if lanes > 1:
+        learner.lanes = 1
+    try:
+        return count_flops(learner.update)
+    finally:
+        if lanes > 1:
+            learner.lanes = lanes
+
+
 def layer_shapes(learner) -> list[tuple[int, int, int, int]]:
     """(members P, rows per member per minibatch B, in, out) of every layer the PPO update
     runs, for MLP actors and critics (MAPPO); [] where the networks are not PopMLPs."""
@@ -65,7 +78,7 @@ def efficiency(learner, update_s: float, policy_s: float) -> dict:
     """FLOPs of one rollout and one update of `learner` (it runs them), the achieved GFLOP/s
     given the measured seconds per iteration, and the roofline on 1 and 2 threads."""
     rollout = count_flops(learner.collect)
-    update = count_flops(learner.update)
+    update = update_flops(learner)
     out = {"rollout_gflop": rollout / 1e9, "update_gflop": update / 1e9,
            "update_gflops_achieved": update / 1e9 / update_s if update_s > 0 else float("nan"),
            "rollout_policy_gflops_achieved": rollout / 1e9 / policy_s if policy_s > 0 else float("nan")}

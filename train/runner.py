@@ -24,7 +24,7 @@ from tirelay.config import RelayConfig
 from tirelay.io import atomic_write_text
 from tirelay.train.algos import make_learner
 from tirelay.train.checkpoint import CHECKPOINT_NAME, configs_of, load_checkpoint, save_checkpoint
-from tirelay.train.config import TrainConfig, read_run_config, run_config_toml
+from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig, read_run_config, run_config_toml
 from tirelay.train.eval_curve import EvalCurve
 from tirelay.train.learners.population import PopulationLearner
 from tirelay.train.logger import MetricsLog, plot_learning_curve
@@ -47,12 +47,18 @@ def resolve_threads(threads: int) -> int:
     return 2 if cores >= 2 and os.getloadavg()[0] < AUTO_THREADS_MAX_LOAD else 1
 
 
-def set_threads(threads: int) -> int:
-    """torch's intra-op thread count for this process (0 leaves torch's default, -1 is auto);
-    returns the count used."""
+def set_threads(threads: int, lanes: bool = False) -> int:
+    """Set this process's torch threads for `threads` (0 leaves torch's default, -1 is auto) and
+    return the count used. With `lanes` (a learner that splits its update over threads: MAPPO) and
+    2+ threads, torch gets one intra-op thread and the count returned is the lanes' (see
+    docs/training.md: two lanes measured faster than two intra-op threads); otherwise torch's
+    intra-op threads are set to the count."""
     import torch
 
     n = resolve_threads(threads)
+    if lanes and n >= 2:
+        torch.set_num_threads(1)
+        return n
     if n > 0:
         torch.set_num_threads(n)
     return torch.get_num_threads()
@@ -126,10 +132,12 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
     atomic_write_text(run_dir / "config.toml", run_config_toml(env_cfg, tc))
     interrupts.raise_if_requested()
 
-    used = set_threads(tc.threads)
+    lanes = tc.algo not in OFFPOLICY_ALGOS
+    used = set_threads(tc.threads, lanes)
     if tc.threads == -1 and progress:
-        print(f"threads auto: {used} torch thread(s) (1-minute load {os.getloadavg()[0]:.2f})", file=sys.stderr)
-    learner = make_learner(env_cfg, tc)  # MAPPO (mappo, mixgreedy), MADDPG or MASAC
+        how = "update lanes" if lanes and used >= 2 else "torch thread(s)"
+        print(f"threads auto: {used} {how} (1-minute load {os.getloadavg()[0]:.2f})", file=sys.stderr)
+    learner = make_learner(env_cfg, tc, lanes=used if lanes and used >= 2 else 1)  # MAPPO, MADDPG or MASAC
     interrupts.raise_if_requested()
     wall = 0.0
     if payload is not None:

@@ -19,7 +19,8 @@ Rerunning the same command skips finished runs (those with result.json) and resu
 others from their last checkpoint. Ctrl-C (or SIGTERM) passes the signal to the running
 workers, which stop at an iteration boundary with a checkpoint; the same command resumes
 everything. Bundled sweeps: fig3 (fig4), fig5, fig6 (fig8), fig7,
-fig10, fig11a, fig11b (the paper); scaling, a2g (beyond it).
+fig10, fig11a, fig11b (the paper); scaling, a2g (beyond it); lanes (a check of
+the update lanes, issue 14).
 """
 
 

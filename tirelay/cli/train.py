@@ -114,8 +114,10 @@ def register(sub, bench_sub) -> None:
     b.add_argument("--worlds", type=positive_count, default=None,
                    help="worlds per replica (default: the preset's)")
     b.add_argument("--threads", type=threads_arg, default=1,
-                   help="torch intra-op threads, or auto: 2 on an idle machine, else 1 (default 1; 0 = torch's "
-                        "default)")
+                   help="threads, or auto: 2 on an idle machine, else 1 (default 1; 0 = torch's default "
+                        "intra-op threads). MAPPO / Mix-Greedy MAPPO with 2+ split each minibatch over that "
+                        "many update lanes of one torch thread each; MASAC / MADDPG use them as torch "
+                        "intra-op threads")
     b.add_argument("--no-roofline", dest="roofline", action="store_false",
                    help="skip the FLOP count and the batched-GEMM roofline (a few seconds per measurement)")
     finish_command(b, _cmd_bench_train)

@@ -15,6 +15,7 @@ The env's world w = s * Wr + j is world j of replica s (`tirelay.rng.world_seeds
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -86,8 +87,13 @@ class Rollout:
 class MAPPO(PopulationLearner):
     """S replicas of (Mix-Greedy) MAPPO with their env (S x worlds worlds)."""
 
-    def __init__(self, env_config: RelayConfig, tc: TrainConfig) -> None:
-        self.env_config, self.tc = env_config, tc
+    def __init__(self, env_config: RelayConfig, tc: TrainConfig, lanes: int = 1) -> None:
+        """lanes: threads each minibatch's gradient is split over (`_minibatch_grads`); 1 = one after
+        the other, bit for bit as before lanes existed."""
+        if lanes < 1:
+            raise ValueError(f"lanes must be >= 1, got {lanes}")
+        self.env_config, self.tc, self.lanes = env_config, tc, lanes
+        self._pool: ThreadPoolExecutor | None = None
         self.S, self.Wr, self.N, self.T = S, Wr, N, T = tc.seeds, tc.worlds, env_config.n_uavs, tc.rollout_steps
         self.env = RelayEnv(env_config, S * Wr, seed=tc.seed_list)
         D, Ds, self.A = self.env.obs_dim, self.env.state_dim, env_config.act_dim
@@ -98,6 +104,7 @@ class MAPPO(PopulationLearner):
         for s, g in enumerate(self.gens):  # each replica's parameters come from its own stream
             self.actor.init_replica(s, g)
             self.critic.init_replica(s, g)
+        self._params = list(self.actor.parameters()) + list(self.critic.parameters())
         self.opt = torch.optim.Adam([{"params": list(self.actor.parameters()), "lr": tc.lr},
                                      {"params": list(self.critic.parameters()), "lr": tc.critic_lr}],
                                     eps=tc.adam_eps)
@@ -233,9 +240,12 @@ class MAPPO(PopulationLearner):
                      ret=self.value_norm.normalize(ret.reshape(S * C, -1)),
                      v_old=self.value_norm.normalize(v_old.reshape(S * C, -1)), explained=explained)
 
-    def _loss(self, b: "Batch", mb_a: torch.Tensor, mb_c: torch.Tensor) -> tuple[torch.Tensor, dict]:
-        """Sum over members of per-member mean losses on one minibatch (actor rows mb_a (P_a, m),
-        critic rows mb_c (S, m')), and the per-member diagnostics."""
+    def _loss(self, b: "Batch", mb_a: torch.Tensor, mb_c: torch.Tensor, cnt: torch.Tensor, n_c: int,
+              entropy: bool) -> tuple[torch.Tensor, dict]:
+        """A minibatch's loss, or a part's share of it: the sum over members of per-member mean losses
+        on actor rows mb_a (P_a, m) and critic rows mb_c (S, m'), with the means over the whole minibatch
+        (cnt (P_a,) alive actor samples, n_c critic rows), so the parts' losses add up to the minibatch's;
+        the entropy bonus with `entropy`. Returns the loss and the per-member diagnostics."""
         tc = self.tc
         m = take(b.mask, mb_a)
         agent = (mb_a // (self.T * self.Wr)) if self.actor.shared else None
@@ -248,9 +258,10 @@ class MAPPO(PopulationLearner):
         surr = -torch.min(ratio * A, ratio.clamp(1 - tc.clip, 1 + tc.clip) * A)
         if b.weight is not None:
             surr = surr * take(b.weight, mb_a)
-        cnt = m.sum(1).clamp_min(1.0)
         policy_loss = (surr * m).sum(1) / cnt  # death masking: only UAVs alive at the step
-        loss = (policy_loss - tc.ent_coef * self.actor.entropy()).sum()
+        loss = policy_loss.sum()
+        if entropy:
+            loss = loss - tc.ent_coef * self.actor.entropy().sum()
 
         C = self.n_critics
         x = take(b.state, mb_c)
@@ -262,12 +273,46 @@ class MAPPO(PopulationLearner):
         if tc.value_clip > 0:
             vo = take(b.v_old, mb_v)
             value_loss = torch.max(value_loss, (vo + (v - vo).clamp(-tc.value_clip, tc.value_clip) - R) ** 2)
-        value_loss = 0.5 * value_loss.mean(1)
+        value_loss = 0.5 * value_loss.sum(1) / n_c
         with torch.no_grad():
             diag = {"policy_loss": policy_loss.detach(), "value_loss": value_loss.detach(),
                     "approx_kl": (((ratio - 1) - log_ratio) * m).sum(1) / cnt,
                     "clip_frac": (((ratio - 1).abs() > tc.clip).float() * m).sum(1) / cnt}
         return loss + value_loss.sum(), diag
+
+    def _minibatch_grads(self, b: "Batch", mb_a: torch.Tensor, mb_c: torch.Tensor) -> dict:
+        """The minibatch's gradients into the parameters' .grad (cleared before), and its diagnostics.
+
+        With lanes > 1 its rows are split into `lanes` parts whose gradients are computed at once
+        on as many threads (one torch thread each, no fork and join per op) and summed in part order:
+        the same loss, summed in another order, and the same bits from run to run."""
+        cnt, n_c = take(b.mask, mb_a).sum(1).clamp_min(1.0), mb_c.shape[1]
+        if self.lanes == 1:
+            loss, diag = self._loss(b, mb_a, mb_c, cnt, n_c, entropy=True)
+            loss.backward()
+            return diag
+        parts = list(zip(torch.tensor_split(mb_a, self.lanes, dim=1), torch.tensor_split(mb_c, self.lanes, dim=1)))
+        others = [self._lane_pool().submit(self._part_grads, b, pa, pc, cnt, n_c, False) for pa, pc in parts[1:]]
+        grads, diag = self._part_grads(b, *parts[0], cnt, n_c, True)
+        for other in others:
+            more, d = other.result()
+            grads = [g if h is None else (h if g is None else g + h) for g, h in zip(grads, more)]
+            diag = {k: v + d[k] for k, v in diag.items()}
+        for p, g in zip(self._params, grads):
+            p.grad = g
+        return diag
+
+    def _part_grads(self, b: "Batch", mb_a: torch.Tensor, mb_c: torch.Tensor, cnt: torch.Tensor, n_c: int,
+                    entropy: bool) -> tuple[list[torch.Tensor | None], dict]:
+        loss, diag = self._loss(b, mb_a, mb_c, cnt, n_c, entropy)
+        return list(torch.autograd.grad(loss, self._params, allow_unused=True)), diag
+
+    def _lane_pool(self) -> ThreadPoolExecutor:
+        if self._pool is None:
+            threads = torch.get_num_threads()
+            self._pool = ThreadPoolExecutor(self.lanes - 1, thread_name_prefix="tirelay-lane",
+                                            initializer=torch.set_num_threads, initargs=(threads,))
+        return self._pool
 
     def update(self) -> dict[str, torch.Tensor]:
         """GAE and PPO epochs on the collected rollout; (S,) diagnostics."""
@@ -285,9 +330,8 @@ class MAPPO(PopulationLearner):
             perm_c, perm_a = self._permutations(b.obs.shape[1], b.state.shape[1])
             for mb_c, mb_a in zip(torch.tensor_split(perm_c, tc.minibatches, dim=1),
                                   torch.tensor_split(perm_a, tc.minibatches, dim=1)):
-                loss, diag = self._loss(b, mb_a, mb_c)
                 self.opt.zero_grad(set_to_none=True)
-                loss.backward()
+                diag = self._minibatch_grads(b, mb_a, mb_c)
                 diag["actor_grad_norm"] = clip_grad_norm_per_member(actor_params, tc.max_grad_norm)
                 diag["critic_grad_norm"] = clip_grad_norm_per_member(critic_params, tc.max_grad_norm)
                 self.opt.step()
