@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+import torch
 
 from tirelay.cli import build_parser, main
 from tirelay.config import field_docs
@@ -126,6 +127,21 @@ def test_bench_train_reports_the_time_split(tmp_path, capsys):
         assert r["world_steps_per_s"] > 0
         assert abs(sum(r["share"].values()) - 1.0) < 0.05  # env + policy + update is the whole iteration
     assert "rollout policy" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("algo", ["masac", "maddpg"])
+def test_bench_train_measures_the_off_policy_learners_on_two_threads(tmp_path, capsys, algo):
+    out = tmp_path / "bench.json"
+    before = torch.get_num_threads()
+    try:
+        assert main(["bench", "train", "--algo", algo, "--seeds", "1", "--iterations", "1", "--seconds", "0",
+                     "--worlds", "8", "--threads", "2", "--json", str(out), *SMALL]) == 0
+    finally:
+        torch.set_num_threads(before)
+    (r,) = json.loads(out.read_text())["results"]
+    assert r["algo"] == algo and r["world_steps_per_s"] > 0 and r["efficiency"] is None
+    assert r["torch_threads"] == 2 and r["update_lanes"] == 1  # intra-op threads, no lanes
+    assert f"no FLOP and roofline account for {algo}" in capsys.readouterr().out
 
 
 def test_a_preset_sits_under_explicit_flags(tmp_path):

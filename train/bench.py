@@ -55,7 +55,7 @@ def bench_train(env_cfg: RelayConfig, algo: str, seeds: int, preset: str, iterat
     split = {k: learner.timings[k] - before[k] for k in before}
     iterations = len(per_iteration)
     effi = None
-    if roofline:
+    if roofline and algo not in OFFPOLICY_ALGOS:  # the account is of a rollout and a PPO update
         from tirelay.train.efficiency import efficiency
 
         effi = efficiency(learner, split["update"] / iterations, split["policy"] / iterations)
@@ -89,6 +89,9 @@ def format_bench(results: list[dict]) -> str:
     for r in results:
         e = r.get("efficiency")
         if not e:
+            if r["algo"] in OFFPOLICY_ALGOS:
+                lines.append(f"seeds={r['seeds']}: no FLOP and roofline account for {r['algo']} (MAPPO and "
+                             "Mix-Greedy MAPPO only: a rollout and a PPO update)")
             continue
         lanes = r.get("update_lanes", 1)
         how = f"in {lanes} lanes (one torch thread each) " if lanes > 1 else ""
