@@ -31,7 +31,9 @@ def minibatch_grads(learner: MAPPO) -> tuple[list[torch.Tensor], dict]:
 
 
 @pytest.mark.parametrize("variant", [dict(), dict(share_policy=True, critic_per_agent=True, value_clip=0.2),
-                                     dict(eps_correction="mixture", algo="mixgreedy")])
+                                     dict(eps_correction="mixture", algo="mixgreedy"),
+                                     dict(features="rich", shield=True),
+                                     dict(encoder="set", critic_per_agent=True)])
 @pytest.mark.parametrize("lanes", [2, 3])
 def test_lanes_give_the_one_thread_gradient(variant, lanes):
     one = MAPPO(ENV, TrainConfig(**{**BASE, **variant}))
