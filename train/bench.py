@@ -9,7 +9,7 @@ import torch
 from tirelay.config import RelayConfig
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
 from tirelay.train.config import PRESETS as TRAIN_PRESETS
-from tirelay.train.runner import set_threads
+from tirelay.train.runner import thread_plan
 
 PRESETS = {
     # `tirelay train --preset NAME`: default (2x64 tanh MLPs, 5 epochs, T=32 x 256 worlds), strong, invariant;
@@ -36,9 +36,8 @@ def bench_train(env_cfg: RelayConfig, algo: str, seeds: int, preset: str, iterat
     no_warmup = {"warmup_steps": 0} if algo in OFFPOLICY_ALGOS else {}
     fields = {"seeds": seeds, **no_warmup, **PRESETS[preset], "algo": algo, **(extra or {})}
     tc = TrainConfig.from_dict(fields)
-    lanes = tc.algo not in OFFPOLICY_ALGOS
-    used = set_threads(tc.threads, lanes)  # process-wide; 1 is far faster on a machine shared with other jobs
-    learner = make_learner(env_cfg, tc, lanes=used if lanes and used >= 2 else 1)
+    _, lanes = thread_plan(tc)  # process-wide; 1 is far faster on a machine shared with other jobs
+    learner = make_learner(env_cfg, tc, lanes=lanes)
     for _ in range(warmup):
         learner.iterate()
     before = dict(learner.timings)

@@ -64,6 +64,14 @@ def set_threads(threads: int, lanes: bool = False) -> int:
     return torch.get_num_threads()
 
 
+def thread_plan(tc: TrainConfig) -> tuple[int, int]:
+    """Set this process's torch threads for `tc` (set_threads) and return (threads used, MAPPO's
+    update lanes: the threads where the learner splits its update over them, else 1)."""
+    splits = tc.algo not in OFFPOLICY_ALGOS
+    used = set_threads(tc.threads, splits)
+    return used, used if splits and used >= 2 else 1
+
+
 def prepare_resume(run_dir: Path, changes: dict, env_changes: bool) -> tuple[RelayConfig, TrainConfig, dict | None]:
     """Configs of the run to resume, with the allowed `changes` applied, and its checkpoint's
     payload (None: the run stopped before its first checkpoint and starts again from its
@@ -132,12 +140,11 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
     atomic_write_text(run_dir / "config.toml", run_config_toml(env_cfg, tc))
     interrupts.raise_if_requested()
 
-    lanes = tc.algo not in OFFPOLICY_ALGOS
-    used = set_threads(tc.threads, lanes)
+    used, lanes = thread_plan(tc)
     if tc.threads == -1 and progress:
-        how = "update lanes" if lanes and used >= 2 else "torch thread(s)"
+        how = "update lanes" if lanes > 1 else "torch thread(s)"
         print(f"threads auto: {used} {how} (1-minute load {os.getloadavg()[0]:.2f})", file=sys.stderr)
-    learner = make_learner(env_cfg, tc, lanes=used if lanes and used >= 2 else 1)  # MAPPO, MADDPG or MASAC
+    learner = make_learner(env_cfg, tc, lanes=lanes)  # MAPPO (mappo, mixgreedy), MADDPG or MASAC
     interrupts.raise_if_requested()
     wall = 0.0
     if payload is not None:
