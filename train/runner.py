@@ -23,6 +23,7 @@ from tirelay import interrupts
 from tirelay.config import RelayConfig
 from tirelay.io import atomic_write_text
 from tirelay.train.algos import make_learner
+from tirelay.train.allocator import keep_freed_memory
 from tirelay.train.checkpoint import CHECKPOINT_NAME, configs_of, load_checkpoint, save_checkpoint
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig, read_run_config, run_config_toml
 from tirelay.train.eval_curve import EvalCurve
@@ -65,8 +66,10 @@ def set_threads(threads: int, lanes: bool = False) -> int:
 
 
 def thread_plan(tc: TrainConfig) -> tuple[int, int]:
-    """Set this process's torch threads for `tc` (set_threads) and return (threads used, MAPPO's
+    """Set this process up for training with `tc`: its torch threads (set_threads), and freed
+    memory kept for the next tensor (tirelay.train.allocator). Returns (threads used, MAPPO's
     update lanes: the threads where the learner splits its update over them, else 1)."""
+    keep_freed_memory()
     splits = tc.algo not in OFFPOLICY_ALGOS
     used = set_threads(tc.threads, splits)
     return used, used if splits and used >= 2 else 1

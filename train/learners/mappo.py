@@ -107,7 +107,7 @@ class MAPPO(PopulationLearner):
         self._params = list(self.actor.parameters()) + list(self.critic.parameters())
         self.opt = torch.optim.Adam([{"params": list(self.actor.parameters()), "lr": tc.lr},
                                      {"params": list(self.critic.parameters()), "lr": tc.critic_lr}],
-                                    eps=tc.adam_eps)
+                                    eps=tc.adam_eps, foreach=True)
         self.value_norm = ValueNorm(self.critic.pop, tc.value_norm_beta, enabled=tc.value_norm)
         self.iteration = 0
         self.env_steps = 0  # world-steps per replica so far

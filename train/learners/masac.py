@@ -48,9 +48,9 @@ class MASAC(OffPolicyLearner):
         self.init_replicas(self.actor, self.critic)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = torch.nn.Parameter(torch.full((S, N), math.log(tc.alpha_init)))
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=tc.pi_lr, eps=tc.adam_eps)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=tc.q_lr, eps=tc.adam_eps)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=tc.alpha_lr, eps=tc.adam_eps)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=tc.pi_lr, eps=tc.adam_eps, foreach=True)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=tc.q_lr, eps=tc.adam_eps, foreach=True)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=tc.alpha_lr, eps=tc.adam_eps, foreach=True)
 
     def _nets(self) -> dict:
         return {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target,

@@ -73,7 +73,7 @@ def pretrain_from_heuristic(learner) -> dict[str, float]:
     tc = learner.tc
     actor_params = [p for name, p in learner.actor.named_parameters() if name != "log_std"]
     opt = torch.optim.Adam([{"params": actor_params}, {"params": list(learner.critic.parameters())}],
-                           lr=tc.pretrain_lr, eps=tc.adam_eps)
+                           lr=tc.pretrain_lr, eps=tc.adam_eps, foreach=True)
     rounds, fit = [], {}
     agg: dict[str, torch.Tensor] = {}
     for r in range(tc.pretrain_rounds):
