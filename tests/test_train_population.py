@@ -51,3 +51,15 @@ def test_replicas_of_a_population_differ():
     pop, _ = run(TrainConfig(**BASE, seeds=2, seed=0), iterations=1)
     w = pop.actor.mlp.weights[0]
     assert not torch.allclose(w[0], w[ENV.n_uavs])
+
+
+def test_rows_read_each_members_own_rows_and_refuse_other_shapes():
+    from tirelay.train.networks.nets import Rows
+
+    x = torch.arange(2 * 5 * 3, dtype=torch.float32).view(2, 5, 3)  # member p, row r: values 15p + 3r + k
+    idx = torch.tensor([[4, 0], [1, 1]])
+    rows = Rows(idx, 5)
+    assert torch.equal(rows(x), torch.stack([x[0, [4, 0]], x[1, [1, 1]]]))
+    assert torch.equal(rows(x[..., 0]), torch.stack([x[0, [4, 0], 0], x[1, [1, 1], 0]]))
+    with pytest.raises(ValueError, match=r"rows of \(2, 5, \.\.\.\) tensors"):
+        rows(torch.zeros(2, 6, 3))

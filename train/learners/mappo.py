@@ -29,7 +29,7 @@ from tirelay.train.networks.features import distance_potential, nfz_potential
 from tirelay.train.learners.gae import gae, next_values_for
 from tirelay.train.networks.actions import ActionMap
 from tirelay.train.networks.models import make_actor, make_critic
-from tirelay.train.networks.nets import clip_grad_norm_per_member, gaussian_log_prob, take
+from tirelay.train.networks.nets import Rows, clip_grad_norm_per_member, gaussian_log_prob, take
 from tirelay.train.learners.population import PopulationLearner
 from tirelay.train.learners.valuenorm import ValueNorm
 
@@ -247,31 +247,34 @@ class MAPPO(PopulationLearner):
         (cnt (P_a,) alive actor samples, n_c critic rows), so the parts' losses add up to the minibatch's;
         the entropy bonus with `entropy`. Returns the loss and the per-member diagnostics."""
         tc = self.tc
-        m = take(b.mask, mb_a)
+        rows = Rows(mb_a, b.obs.shape[1])  # every actor tensor's rows: one flat index
+        m = rows(b.mask)
         agent = (mb_a // (self.T * self.Wr)) if self.actor.shared else None
-        logp = self.actor.log_prob(take(b.act, mb_a), self.actor.mean(take(b.obs, mb_a), agent))
+        logp = self.actor.log_prob(rows(b.act), self.actor.mean(rows(b.obs), agent))
         # the clamp only guards exp() from overflow: a uniform action in π's far tail
         # (eps_correction 'none') can have log π_old < -100; inside ±20 nothing changes
-        log_ratio = (logp - take(b.logp, mb_a)).clamp(-20.0, 20.0)
+        log_ratio = (logp - rows(b.logp)).clamp(-20.0, 20.0)
         ratio = log_ratio.exp()
-        A = take(b.adv, mb_a)
+        A = rows(b.adv)
         surr = -torch.min(ratio * A, ratio.clamp(1 - tc.clip, 1 + tc.clip) * A)
         if b.weight is not None:
-            surr = surr * take(b.weight, mb_a)
+            surr = surr * rows(b.weight)
         policy_loss = (surr * m).sum(1) / cnt  # death masking: only UAVs alive at the step
         loss = policy_loss.sum()
         if entropy:
             loss = loss - tc.ent_coef * self.actor.entropy().sum()
 
         C = self.n_critics
-        x = take(b.state, mb_c)
-        mb_v = mb_c.repeat_interleave(C, 0)  # the C critics of a replica see the same rows
+        rows_c = Rows(mb_c, b.state.shape[1])
+        x = rows_c(b.state)
+        # the C critics of a replica see the same rows
+        rows_v = rows_c if C == 1 else Rows(mb_c.repeat_interleave(C, 0), b.state.shape[1])
         if C > 1:
             x = x[:, None].expand(-1, C, -1, -1).reshape(-1, x.shape[1], x.shape[2])
-        v, R = self.critic(x), take(b.ret, mb_v)
+        v, R = self.critic(x), rows_v(b.ret)
         value_loss = (v - R) ** 2
         if tc.value_clip > 0:
-            vo = take(b.v_old, mb_v)
+            vo = rows_v(b.v_old)
             value_loss = torch.max(value_loss, (vo + (v - vo).clamp(-tc.value_clip, tc.value_clip) - R) ** 2)
         value_loss = 0.5 * value_loss.sum(1) / n_c
         with torch.no_grad():

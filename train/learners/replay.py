@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import torch
 
-from tirelay.train.networks.nets import take
+from tirelay.train.networks.nets import Rows
 
 FIELDS = ("obs", "state", "action", "reward", "next_obs", "next_state", "terminated", "alive", "truncated")
 
@@ -77,7 +77,8 @@ class ReplayBuffer:
 
     def gather(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
         """The transitions at (S, B) slot indices: each field (S, B, ...)."""
-        return {k: take(v, idx) for k, v in self.data.items()}
+        rows = Rows(idx, self.R)  # one flat index for every field
+        return {k: rows(v) for k, v in self.data.items()}
 
     def sample(self, batch_size: int, gens: list[torch.Generator]) -> dict[str, torch.Tensor]:
         """B uniform transitions per replica: each field (S, B, ...)."""

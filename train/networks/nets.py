@@ -21,11 +21,24 @@ def gaussian_log_prob(actions: torch.Tensor, mean: torch.Tensor, log_std: torch.
     return (-0.5 * z * z - log_std).sum(-1) - 0.5 * actions.shape[-1] * LOG_2PI
 
 
+class Rows:
+    """Rows idx (P, m) of each member of tensors with B rows per member: the flat index computed
+    once, then one index_select per tensor, `rows(x)`: (P, B, ...) -> (P, m, ...). A PPO minibatch and
+    a replay sample read half a dozen tensors or more with the same rows."""
+
+    def __init__(self, idx: torch.Tensor, B: int) -> None:
+        self.P, self.B, self.m = idx.shape[0], B, idx.shape[1]
+        self.flat = (idx + torch.arange(self.P)[:, None] * B).reshape(-1)
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        if x.shape[:2] != (self.P, self.B):
+            raise ValueError(f"rows of ({self.P}, {self.B}, ...) tensors, got {tuple(x.shape)}")
+        return x.reshape(self.P * self.B, *x.shape[2:]).index_select(0, self.flat).view(self.P, self.m, *x.shape[2:])
+
+
 def take(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     """Rows idx (P, m) of each member of x (P, B, ...) -> (P, m, ...), one index_select."""
-    P, B = x.shape[:2]
-    flat = (idx + torch.arange(P)[:, None] * B).reshape(-1)
-    return x.reshape(P * B, *x.shape[2:]).index_select(0, flat).view(P, idx.shape[1], *x.shape[2:])
+    return Rows(idx, x.shape[1])(x)
 
 
 def copy_members(one: nn.Module, full: nn.Module, rows: slice) -> nn.Module:
