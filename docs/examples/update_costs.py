@@ -2,6 +2,8 @@
 (docs/training.md, "Where the update's time goes"). After a real rollout, on one torch thread:
 
     python docs/examples/update_costs.py            # run from a checkout; ~1 minute
+    python docs/examples/update_costs.py part & python docs/examples/update_costs.py part; wait
+                                                    # one lane's part in each of two processes at once
 
 prints the minibatch gradient (forward + backward of actors and critic) on 1 and 2 lanes, the
 once-per-update training batch (values, GAE), the per-minibatch clip and Adam step (for-loop,
@@ -9,9 +11,12 @@ foreach and fused Adam; foreach is what the learner uses, bit for bit the for-lo
 float32 against bfloat16 for the actor's 64-wide layer (this CPU has AMX; the learner does not
 use bfloat16).
 """
+import sys
+import threading
 import time
 
 import torch
+from torch.overrides import TorchFunctionMode
 
 from tirelay import RelayConfig
 from tirelay.train.algos import make_learner
@@ -42,6 +47,46 @@ with torch.no_grad():
     print(f"training batch (values, GAE, once per update)  {ms(learner._training_batch, 5):7.2f} ms")
 perm_c, perm_a = learner._permutations(batch.obs.shape[1], batch.state.shape[1])
 rows = perm_c.shape[1] // tc.minibatches
+part_a, part_c = perm_a[:, :rows // 2], perm_c[:, :rows // 2]  # lane 0's half of the first minibatch
+cnt = torch.ones(part_a.shape[0]) * rows
+
+
+def part(lane: int = 0) -> None:
+    learner._part_grads(batch, perm_a[:, lane::2][:, :rows // 2], perm_c[:, lane::2][:, :rows // 2], cnt, rows, True)
+
+
+if sys.argv[1:] == ["part"]:  # one half-minibatch part, alone in this process
+    print(f"one lane's part alone in its process                {ms(part, 200):7.2f} ms")
+    sys.exit()
+print(f"one lane's part alone                               {ms(part, 50):7.2f} ms")
+
+
+class CountCalls(TorchFunctionMode):
+    calls = 0
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):
+        CountCalls.calls += 1
+        return func(*args, **(kwargs or {}))
+
+
+with CountCalls():
+    learner._loss(batch, part_a, part_c, cnt, rows, True)
+print(f"torch calls from Python in its forward pass        {CountCalls.calls:7d} (ops, views, attribute reads)")
+times: list[float] = []
+
+
+def timed_parts(lane: int) -> None:
+    for _ in range(50):
+        t0 = time.perf_counter()
+        part(lane)
+        times.append(1e3 * (time.perf_counter() - t0))
+
+
+other = threading.Thread(target=timed_parts, args=(1,))
+other.start()
+timed_parts(0)
+other.join()
+print(f"two lanes' parts at once, threads of one process   {sorted(times)[len(times) // 2]:7.2f} ms each (median)")
 for lanes, other in learners.items():
     def grads(other=other):
         other.opt.zero_grad(set_to_none=True)
