@@ -66,3 +66,42 @@ def test_share_of_replaced_actions_matches_epsilon_per_replica():
     inside = (learner.ro.act.abs() <= 1).all(-1)
     want = torch.log(eps / 8 + (1 - eps) * learner.ro.logp.double().exp()).float()
     torch.testing.assert_close(learner.ro.logb[inside], want[inside], rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("share_policy", [False, True])
+def test_rollout_log_densities_are_the_actors_at_the_recorded_observations(share_policy):
+    from tirelay.train.learners.mappo import MAPPO
+
+    tc = TrainConfig(eps=0.3, worlds=32, seeds=2, rollout_steps=12, hidden=8, layers=1, share_policy=share_policy)
+    learner = MAPPO(SMALL_ENV, tc)
+    learner.collect()
+    ro, actor = learner.ro, learner.actor
+    P = actor.pop
+    with torch.no_grad():  # every step's density at once, from the recorded observations and actions
+        mean = actor.mean(ro.obs.reshape(P, -1, ro.obs.shape[-1]))
+        want = actor.log_prob(ro.act.reshape(P, -1, ro.act.shape[-1]), mean)
+    torch.testing.assert_close(ro.logp.reshape(P, -1), want, rtol=1e-5, atol=1e-5)
+
+
+def test_episode_metrics_average_exactly_the_episodes_that_finished():
+    from tirelay.train.learners.mappo import MAPPO
+
+    learner = MAPPO(RelayConfig(n_uavs=2, n_ground=3, max_steps=7),
+                    TrainConfig(algo="mappo", worlds=8, seeds=2, rollout_steps=16, hidden=8, layers=1))
+    finished = [[], []]  # per replica: the returns of the episodes that ended, seen at each step
+    step = learner.env.step
+
+    def watched_step(actions):
+        out = step(actions)
+        info = learner.env.info
+        for s in range(2):
+            done = info["done"].view(2, 8)[s]
+            finished[s] += info["episode_return"].view(2, 8)[s][done].tolist()
+        return out
+
+    learner.env.step = watched_step
+    learner.collect()
+    metrics = learner.episode_metrics()
+    for s in range(2):
+        assert int(metrics["episodes"][s]) == len(finished[s]) == 2 * 8  # 16 steps of 7-step episodes
+        assert float(metrics["return_mean"][s]) == pytest.approx(sum(finished[s]) / len(finished[s]), rel=1e-5)

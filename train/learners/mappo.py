@@ -59,6 +59,7 @@ class Rollout:
 
     obs: torch.Tensor  # (S, N, T, Wr, obs_dim) what each UAV saw
     act: torch.Tensor  # (S, N, T, Wr, A) normalised actions as taken (after ε replacement)
+    mean: torch.Tensor  # (S, N, T, Wr, A) π's mean at each step
     logp: torch.Tensor  # (S, N, T, Wr) log π_old(a)
     logb: torch.Tensor  # (S, N, T, Wr) log of the behaviour density (eps_correction 'mixture')
     alive: torch.Tensor  # (S, N, T, Wr) bool: the UAV acted in this step
@@ -76,7 +77,8 @@ class Rollout:
     def zeros(cls, S: int, N: int, T: int, Wr: int, D: int, Ds: int, A: int) -> "Rollout":
         f32, b = dict(dtype=torch.float32), dict(dtype=torch.bool)
         agent = (S, N, T, Wr)
-        return cls(obs=torch.zeros(*agent, D, **f32), act=torch.zeros(*agent, A, **f32), logp=torch.zeros(agent, **f32),
+        return cls(obs=torch.zeros(*agent, D, **f32), act=torch.zeros(*agent, A, **f32),
+                   mean=torch.zeros(*agent, A, **f32), logp=torch.zeros(agent, **f32),
                    logb=torch.zeros(agent, **f32), alive=torch.zeros(agent, **b), replaced=torch.zeros(agent, **b),
                    noise=torch.zeros(*agent, A, **f32), coin=torch.zeros(agent, **f32),
                    unif=torch.zeros(*agent, A, **f32), state=torch.zeros(S, T + 1, Wr, Ds, **f32),
@@ -156,10 +158,7 @@ class MAPPO(PopulationLearner):
             else:
                 ro.replaced[:, :, t] = False
             ro.act[:, :, t] = a
-            logp = gaussian_log_prob(a, mean, log_std)
-            ro.logp[:, :, t] = logp
-            if tc.eps_correction == "mixture":
-                ro.logb[:, :, t] = behaviour_log_prob(logp, a, eps[t])
+            ro.mean[:, :, t] = mean  # the densities of all T steps after the loop: the same ops, fewer calls
             self.env_act.copy_(self.action_map(a.transpose(1, 2).reshape(S * Wr, N, A), env.obs, env))
             t1 = time.perf_counter()
             res = env.step(self.env_act)
@@ -169,6 +168,9 @@ class MAPPO(PopulationLearner):
             ro.final_state[:, t] = info["final_state"].view(S, Wr, -1)
             self._record_episodes(t)
         ro.state[:, T].copy_(state_now)
+        ro.logp.copy_(gaussian_log_prob(ro.act, ro.mean, log_std[:, :, None]))
+        if tc.eps_correction == "mixture":
+            ro.logb.copy_(behaviour_log_prob(ro.logp, ro.act, ro.eps_t.view(1, 1, T, 1)))
         self.env_steps += T * Wr
         self.timings["env"] += t_env
         self.timings["policy"] += time.perf_counter() - t0 - t_env

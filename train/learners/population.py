@@ -44,6 +44,8 @@ class PopulationLearner:
         """Step t's finished episodes (env.info after the step) into the episode buffers."""
         info, S, Wr = self.env.info, self.S, self.Wr
         self.done[:, t] = info["done"].view(S, Wr)
+        if not bool(info["done"].any()):  # most steps: nothing to record (unfinished slots are masked out)
+            return
         for key, name in EPISODE_INFO:
             self.ep[key][:, t] = info[name].view(S, Wr)
         self.ep_terms[:, t] = info["episode_terms"].view(S, Wr, -1)
