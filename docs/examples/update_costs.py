@@ -5,7 +5,8 @@
     python docs/examples/update_costs.py part & python docs/examples/update_costs.py part; wait
                                                     # one lane's part in each of two processes at once
 
-prints the minibatch gradient (forward + backward of actors and critic) on 1 and 2 lanes, the
+prints one lane's part (half a minibatch) alone, its count of torch calls, two parts at once on two
+threads, the minibatch gradient (forward + backward of actors and critic) on 1 and 2 lanes, the
 once-per-update training batch (values, GAE), the per-minibatch clip and Adam step (for-loop,
 foreach and fused Adam; foreach is what the learner uses, bit for bit the for-loop's result), and
 float32 against bfloat16 for the actor's 64-wide layer (this CPU has AMX; the learner does not
@@ -47,12 +48,13 @@ with torch.no_grad():
     print(f"training batch (values, GAE, once per update)  {ms(learner._training_batch, 5):7.2f} ms")
 perm_c, perm_a = learner._permutations(batch.obs.shape[1], batch.state.shape[1])
 rows = perm_c.shape[1] // tc.minibatches
-part_a, part_c = perm_a[:, :rows // 2], perm_c[:, :rows // 2]  # lane 0's half of the first minibatch
-cnt = torch.ones(part_a.shape[0]) * rows
+cnt = torch.ones(perm_a.shape[0]) * rows
+# lane k's half of the first minibatch: rows k, k + 2, ...
+parts = [(perm_a[:, :rows][:, lane::2], perm_c[:, :rows][:, lane::2]) for lane in (0, 1)]
 
 
 def part(lane: int = 0) -> None:
-    learner._part_grads(batch, perm_a[:, lane::2][:, :rows // 2], perm_c[:, lane::2][:, :rows // 2], cnt, rows, True)
+    learner._part_grads(batch, *parts[lane], cnt, rows, True)
 
 
 if sys.argv[1:] == ["part"]:  # one half-minibatch part, alone in this process
@@ -70,7 +72,7 @@ class CountCalls(TorchFunctionMode):
 
 
 with CountCalls():
-    learner._loss(batch, part_a, part_c, cnt, rows, True)
+    learner._loss(batch, *parts[0], cnt, rows, True)
 print(f"torch calls from Python in its forward pass        {CountCalls.calls:7d} (ops, views, attribute reads)")
 times: list[float] = []
 
