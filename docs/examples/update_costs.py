@@ -5,8 +5,10 @@
     python docs/examples/update_costs.py part & python docs/examples/update_costs.py part; wait
                                                     # one lane's part in each of two processes at once
 
-prints one lane's part (half a minibatch) alone, its count of torch calls, two parts at once on two
-threads, the minibatch gradient (forward + backward of actors and critic) on 1 and 2 lanes, the
+prints one lane's part (half a minibatch) alone, its count of torch calls from Python, two parts at
+once on two threads, the minibatch gradient (forward + backward of actors and critic) on 1 and 2
+lanes (all of these with the update's functions in TorchScript, as the learner runs them, then as
+plain Python: train/networks/scripted.py), the
 once-per-update training batch (values, GAE), the per-minibatch clip and Adam step (for-loop,
 foreach and fused Adam; foreach is what the learner uses, bit for bit the for-loop's result), and
 float32 against bfloat16 for the actor's 64-wide layer (this CPU has AMX; the learner does not
@@ -24,6 +26,7 @@ from tirelay.train.algos import make_learner
 from tirelay.train.allocator import keep_freed_memory
 from tirelay.train.config import TrainConfig
 from tirelay.train.networks.nets import clip_grad_norm_per_member
+from tirelay.train.networks.scripted import python_only
 
 keep_freed_memory()
 torch.set_num_threads(1)
@@ -60,7 +63,6 @@ def part(lane: int = 0) -> None:
 if sys.argv[1:] == ["part"]:  # one half-minibatch part, alone in this process
     print(f"one lane's part alone in its process                {ms(part, 200):7.2f} ms")
     sys.exit()
-print(f"one lane's part alone                               {ms(part, 50):7.2f} ms")
 
 
 class CountCalls(TorchFunctionMode):
@@ -71,29 +73,38 @@ class CountCalls(TorchFunctionMode):
         return func(*args, **(kwargs or {}))
 
 
-with CountCalls():
-    learner._loss(batch, *parts[0], cnt, rows, True)
-print(f"torch calls from Python in its forward pass        {CountCalls.calls:7d} (ops, views, attribute reads)")
-times: list[float] = []
+def lane_costs(how: str) -> None:
+    """One lane's part alone and beside the other lane's, and the minibatch on 1 and 2 lanes."""
+    print(f"-- the update's functions {how}")
+    print(f"one lane's part alone                               {ms(part, 50):7.2f} ms")
+    CountCalls.calls = 0
+    with CountCalls():
+        learner._loss(batch, *parts[0], cnt, rows, True)
+    print(f"torch calls from Python in its forward pass        {CountCalls.calls:7d} (ops, views, attribute reads)")
+    times: list[float] = []
+
+    def timed_parts(lane: int) -> None:
+        torch.set_num_threads(1)  # per thread, as the learner's lane pool does
+        for _ in range(50):
+            t0 = time.perf_counter()
+            part(lane)
+            times.append(1e3 * (time.perf_counter() - t0))
+
+    other = threading.Thread(target=timed_parts, args=(1,))
+    other.start()
+    timed_parts(0)
+    other.join()
+    print(f"two lanes' parts at once, threads of one process   {sorted(times)[len(times) // 2]:7.2f} ms each (median)")
+    for lanes, other in learners.items():
+        def grads(other=other):
+            other.opt.zero_grad(set_to_none=True)
+            other._minibatch_grads(batch, perm_a[:, :rows], perm_c[:, :rows])
+        print(f"minibatch gradient on {lanes} lane{'s' if lanes > 1 else ' '}                   {ms(grads):7.2f} ms")
 
 
-def timed_parts(lane: int) -> None:
-    for _ in range(50):
-        t0 = time.perf_counter()
-        part(lane)
-        times.append(1e3 * (time.perf_counter() - t0))
-
-
-other = threading.Thread(target=timed_parts, args=(1,))
-other.start()
-timed_parts(0)
-other.join()
-print(f"two lanes' parts at once, threads of one process   {sorted(times)[len(times) // 2]:7.2f} ms each (median)")
-for lanes, other in learners.items():
-    def grads(other=other):
-        other.opt.zero_grad(set_to_none=True)
-        other._minibatch_grads(batch, perm_a[:, :rows], perm_c[:, :rows])
-    print(f"minibatch gradient on {lanes} lane{'s' if lanes > 1 else ' '}                   {ms(grads):7.2f} ms")
+lane_costs("in TorchScript (what the learner runs)")
+with python_only():
+    lane_costs("as plain Python (TIRELAY_TORCHSCRIPT=0: the same bits)")
 actor, critic = list(learner.actor.parameters()), list(learner.critic.parameters())
 print(f"clip (actors and critic, per minibatch)        "
       f"{ms(lambda: (clip_grad_norm_per_member(actor, 0.5), clip_grad_norm_per_member(critic, 0.5))):7.2f} ms")

@@ -30,6 +30,7 @@ from tirelay.train.learners.gae import gae, next_values_for
 from tirelay.train.networks.actions import ActionMap
 from tirelay.train.networks.models import make_actor, make_critic
 from tirelay.train.networks.nets import Rows, clip_grad_norm_per_member, gaussian_log_prob, take
+from tirelay.train.learners.ppo_heads import policy_head, value_head
 from tirelay.train.learners.population import PopulationLearner
 from tirelay.train.learners.valuenorm import ValueNorm
 
@@ -249,22 +250,13 @@ class MAPPO(PopulationLearner):
         (cnt (P_a,) alive actor samples, n_c critic rows), so the parts' losses add up to the minibatch's;
         the entropy bonus with `entropy`. Returns the loss and the per-member diagnostics."""
         tc = self.tc
-        rows = Rows(mb_a, b.obs.shape[1])  # every actor tensor's rows: one flat index
-        m = rows(b.mask)
+        rows = Rows(mb_a, b.obs.shape[1])  # every actor tensor's rows: one flat index, one call
+        m, act, obs, logp_old, adv, *weight = rows.many(b.mask, b.act, b.obs, b.logp, b.adv,
+                                                        *([] if b.weight is None else [b.weight]))
         agent = (mb_a // (self.T * self.Wr)) if self.actor.shared else None
-        logp = self.actor.log_prob(rows(b.act), self.actor.mean(rows(b.obs), agent))
-        # the clamp only guards exp() from overflow: a uniform action in π's far tail
-        # (eps_correction 'none') can have log π_old < -100; inside ±20 nothing changes
-        log_ratio = (logp - rows(b.logp)).clamp(-20.0, 20.0)
-        ratio = log_ratio.exp()
-        A = rows(b.adv)
-        surr = -torch.min(ratio * A, ratio.clamp(1 - tc.clip, 1 + tc.clip) * A)
-        if b.weight is not None:
-            surr = surr * rows(b.weight)
-        policy_loss = (surr * m).sum(1) / cnt  # death masking: only UAVs alive at the step
-        loss = policy_loss.sum()
-        if entropy:
-            loss = loss - tc.ent_coef * self.actor.entropy().sum()
+        loss, policy_loss, approx_kl, clip_frac = policy_head(
+            act, self.actor.mean(obs, agent), self.actor.log_std, logp_old, adv, m, weight[0] if weight else None, cnt,
+            tc.clip, tc.ent_coef, entropy)
 
         C = self.n_critics
         rows_c = Rows(mb_c, b.state.shape[1])
@@ -273,16 +265,14 @@ class MAPPO(PopulationLearner):
         rows_v = rows_c if C == 1 else Rows(mb_c.repeat_interleave(C, 0), b.state.shape[1])
         if C > 1:
             x = x[:, None].expand(-1, C, -1, -1).reshape(-1, x.shape[1], x.shape[2])
-        v, R = self.critic(x), rows_v(b.ret)
-        value_loss = (v - R) ** 2
+        v = self.critic(x)
         if tc.value_clip > 0:
-            vo = rows_v(b.v_old)
-            value_loss = torch.max(value_loss, (vo + (v - vo).clamp(-tc.value_clip, tc.value_clip) - R) ** 2)
-        value_loss = 0.5 * value_loss.sum(1) / n_c
-        with torch.no_grad():
-            diag = {"policy_loss": policy_loss.detach(), "value_loss": value_loss.detach(),
-                    "approx_kl": (((ratio - 1) - log_ratio) * m).sum(1) / cnt,
-                    "clip_frac": (((ratio - 1).abs() > tc.clip).float() * m).sum(1) / cnt}
+            R, vo = rows_v.many(b.ret, b.v_old)
+        else:
+            R, vo = rows_v(b.ret), None
+        value_loss = value_head(v, R, vo, tc.value_clip, n_c)
+        diag = {"policy_loss": policy_loss, "value_loss": value_loss.detach(), "approx_kl": approx_kl,
+                "clip_frac": clip_frac}
         return loss + value_loss.sum(), diag
 
     def _minibatch_grads(self, b: "Batch", mb_a: torch.Tensor, mb_c: torch.Tensor) -> dict:

@@ -8,17 +8,61 @@ Python as one. Inputs are (P, B, in), outputs (P, B, out).
 from __future__ import annotations
 
 import math
+from typing import List, Optional
 
 import torch
 from torch import nn
 
-LOG_2PI = math.log(2 * math.pi)
+from tirelay.train.networks.scripted import scripted
+
+LOG_2PI = 1.8378770664093453  # math.log(2 * math.pi), as a literal for TorchScript (checked below)
+assert LOG_2PI == math.log(2 * math.pi)
 
 
-def gaussian_log_prob(actions: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+def _gaussian_log_prob(actions: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
     """Diagonal Gaussian log-density summed over the last dim (log_std broadcasts)."""
     z = (actions - mean) * torch.exp(-log_std)
-    return (-0.5 * z * z - log_std).sum(-1) - 0.5 * actions.shape[-1] * LOG_2PI
+    return (-0.5 * z * z - log_std).sum(-1) - 0.5 * actions.shape[-1] * 1.8378770664093453  # LOG_2PI
+
+
+def _gaussian_entropy(log_std: torch.Tensor) -> torch.Tensor:
+    """(P,) entropy of each member's diagonal Gaussian, log_std (P, 1, act_dim)."""
+    return (log_std[:, 0, :] + 0.5 * (1.0 + 1.8378770664093453)).sum(-1)  # 1 + LOG_2PI
+
+
+gaussian_log_prob = scripted(_gaussian_log_prob)
+
+
+@scripted
+def flat_rows(idx: torch.Tensor, B: int) -> torch.Tensor:
+    """Rows idx (P, m) of each member's B rows as one flat index into the P x B rows."""
+    return (idx + torch.arange(idx.shape[0])[:, None] * B).reshape(-1)
+
+
+@scripted
+def gather_rows(xs: List[torch.Tensor], flat: torch.Tensor, P: int, B: int, m: int) -> List[torch.Tensor]:
+    """Rows `flat` (P x m flat indices into P x B) of each (P, B, ...) tensor -> (P, m, ...) tensors."""
+    out: List[torch.Tensor] = []
+    for x in xs:
+        tail = list(x.shape[2:])
+        out.append(x.reshape([P * B] + tail).index_select(0, flat).view([P, m] + tail))
+    return out
+
+
+@scripted
+def pop_mlp(x: torch.Tensor, weights: List[torch.Tensor], biases: List[torch.Tensor],
+            first_bias: Optional[torch.Tensor], relu: bool) -> torch.Tensor:
+    """(P, B, in) -> (P, B, out) through P MLPs, one baddbmm per layer; `first_bias` (P, B, hidden)
+    is added to the first layer's bias."""
+    last = len(weights) - 1
+    for k in range(len(weights)):
+        b = biases[k]
+        if first_bias is not None and k == 0:
+            b = b + first_bias
+        x = torch.baddbmm(b, x, weights[k])
+        if k < last:
+            x = torch.relu(x) if relu else torch.tanh(x)
+    return x
 
 
 class Rows:
@@ -28,12 +72,17 @@ class Rows:
 
     def __init__(self, idx: torch.Tensor, B: int) -> None:
         self.P, self.B, self.m = idx.shape[0], B, idx.shape[1]
-        self.flat = (idx + torch.arange(self.P)[:, None] * B).reshape(-1)
+        self.flat = flat_rows(idx, B)
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        if x.shape[:2] != (self.P, self.B):
-            raise ValueError(f"rows of ({self.P}, {self.B}, ...) tensors, got {tuple(x.shape)}")
-        return x.reshape(self.P * self.B, *x.shape[2:]).index_select(0, self.flat).view(self.P, self.m, *x.shape[2:])
+        return self.many(x)[0]
+
+    def many(self, *xs: torch.Tensor) -> list[torch.Tensor]:
+        """The rows of each of `xs`, in one call."""
+        for x in xs:
+            if x.shape[:2] != (self.P, self.B):
+                raise ValueError(f"rows of ({self.P}, {self.B}, ...) tensors, got {tuple(x.shape)}")
+        return gather_rows(list(xs), self.flat, self.P, self.B, self.m)
 
 
 def take(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
@@ -57,7 +106,7 @@ class PopMLP(nn.Module):
         self.pop, self.sizes = pop, list(sizes)
         self.weights = nn.ParameterList(nn.Parameter(torch.empty(pop, i, o)) for i, o in zip(sizes, sizes[1:]))
         self.biases = nn.ParameterList(nn.Parameter(torch.zeros(pop, 1, o)) for o in sizes[1:])
-        self.act = torch.tanh if activation == "tanh" else torch.relu
+        self.relu = activation != "tanh"
 
     def init_member(self, p: int, gen: torch.Generator, out_gain: float, extra_in: torch.Tensor | None = None) -> None:
         """Orthogonal init of member p (hidden gain sqrt(2), last layer `out_gain`, biases 0).
@@ -78,14 +127,7 @@ class PopMLP(nn.Module):
 
     def forward(self, x: torch.Tensor, first_bias: torch.Tensor | None = None) -> torch.Tensor:
         """x: (P, B, in) -> (P, B, out). `first_bias` (P, B, hidden) is added to the first layer."""
-        last = len(self.weights) - 1
-        for k, (w, b) in enumerate(zip(self.weights, self.biases)):
-            if k == 0 and first_bias is not None:
-                b = b + first_bias
-            x = torch.baddbmm(b, x, w)
-            if k < last:
-                x = self.act(x)
-        return x
+        return pop_mlp(x, list(self.weights), list(self.biases), first_bias, self.relu)
 
 
 class GaussianPolicy(nn.Module):
@@ -103,7 +145,7 @@ class GaussianPolicy(nn.Module):
 
     def entropy(self) -> torch.Tensor:
         """(P,) entropy of each member's Gaussian (state-independent)."""
-        return (self.log_std[:, 0, :] + 0.5 * (1.0 + LOG_2PI)).sum(-1)
+        return _gaussian_entropy(self.log_std)
 
 
 class Actor(GaussianPolicy):
