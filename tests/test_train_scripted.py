@@ -143,3 +143,20 @@ def test_torchscript_can_be_turned_off(monkeypatch):
     fn._compile()
     assert fn._compiled is fn.python and not scripted_mod.torchscript_enabled()
     Scripted.instances.remove(fn)
+
+
+def test_no_grad_calls_run_as_python_and_grad_calls_in_torchscript():
+    fn = scripted(_plus_one)
+    fn._compile()
+    calls = []
+    plain = fn.python
+    fn.python = lambda x: calls.append(1) or plain(x)
+    x = torch.ones(3, requires_grad=True)
+    assert torch.equal(fn(x), torch.full((3,), 2.0)) and calls == []  # autograd on: TorchScript
+    with torch.no_grad():
+        assert torch.equal(fn(x), torch.full((3,), 2.0)) and calls == [1]  # a rollout's call: Python
+    Scripted.instances.remove(fn)
+
+
+def _plus_one(x: torch.Tensor) -> torch.Tensor:
+    return x + 1

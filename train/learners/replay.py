@@ -77,8 +77,8 @@ class ReplayBuffer:
 
     def gather(self, idx: torch.Tensor) -> dict[str, torch.Tensor]:
         """The transitions at (S, B) slot indices: each field (S, B, ...)."""
-        rows = Rows(idx, self.R)  # one flat index for every field
-        return {k: rows(v) for k, v in self.data.items()}
+        rows = Rows(idx, self.R)  # one flat index for every field, one call for all of them
+        return dict(zip(self.data, rows.many(*self.data.values())))
 
     def sample(self, batch_size: int, gens: list[torch.Generator]) -> dict[str, torch.Tensor]:
         """B uniform transitions per replica: each field (S, B, ...)."""

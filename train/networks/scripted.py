@@ -3,7 +3,9 @@
 A function compiled by `torch.jit.script` runs all its ops inside one call that releases
 Python's lock (the GIL); the same ops called one by one from Python take the lock back after
 every op, and two lanes' threads then wait on each other at every small op (docs/training.md,
-"One call per chunk of work": two threads of small ops take 3.9x the time of one, scripted 0.9x).
+"One call per chunk of work"). Only calls with autograd on (the update's) run in TorchScript: a
+no-grad call (rollouts, evaluation, the training batch's values) has one thread to itself, and
+there the interpreter's per-op cost, a little above eager's, buys nothing.
 The interpreter runs unoptimised (no autodiff subgraphs, no fusion: the graph executor's
 `optimize` flag is off around each call, and it is thread-local), so every op is the eager op
 and records its usual autograd node: forward and backward are bit for bit the eager ones.
@@ -57,6 +59,8 @@ class Scripted:
             return self._compiled
 
     def __call__(self, *args):
+        if not torch.is_grad_enabled():  # rollouts, evaluation: one thread, where TorchScript's per-op
+            return self.python(*args)  # cost (a little above eager's) buys nothing
         fn = self._compiled or self._compile()
         if fn is self.python:
             return fn(*args)
