@@ -15,7 +15,7 @@ from tirelay.train.learners.mappo import MAPPO
 from tirelay.train.learners.ppo_heads import policy_head, value_head
 from tirelay.train.networks import scripted as scripted_mod
 from tirelay.train.networks.nets import flat_rows, gather_rows, gaussian_log_prob, pop_mlp
-from tirelay.train.networks.scripted import Scripted, python_only, scripted
+from tirelay.train.networks.scripted import Scripted, lanes_calls, python_only, scripted
 
 ENV = RelayConfig(n_uavs=2, n_ground=3, max_steps=10, nfz_mode="destroy", n_nfz=6, battery_mah=400.0)
 BASE = dict(worlds=16, rollout_steps=8, epochs=2, minibatches=2, hidden=16, steps=10_000, eps=0.5, seeds=2)
@@ -23,11 +23,13 @@ BASE = dict(worlds=16, rollout_steps=8, epochs=2, minibatches=2, hidden=16, step
 
 def both(fn: Scripted, make_args):
     """fn's outputs and the gradients of their sum wrt every float input that requires grad, from the
-    TorchScript function and from the Python one, on fresh copies of the same inputs."""
+    TorchScript function (as update lanes call it) and from the Python one, on fresh copies of the
+    same inputs."""
     results = []
     for run in (fn, fn.python):
         args = make_args()
-        out = run(*args)
+        with lanes_calls():
+            out = run(*args)
         outs = list(out) if isinstance(out, (tuple, list)) else [out]
         leaves = [a for a in args if isinstance(a, torch.Tensor) and a.requires_grad]
         leaves += [t for a in args if isinstance(a, list) for t in a if t.requires_grad]
@@ -69,8 +71,10 @@ def test_row_gathers_and_log_density_are_the_python_ones():
     g = torch.Generator().manual_seed(1)
     idx = torch.stack([torch.randperm(50, generator=g)[:20] for _ in range(3)])
     xs = [torch.randn(3, 50, 4, generator=g), torch.randn(3, 50, generator=g)]
-    assert torch.equal(flat_rows(idx, 50), flat_rows.python(idx, 50))
-    for a, b, x in zip(gather_rows(xs, flat_rows(idx, 50), 3, 50, 20), gather_rows.python(xs, flat_rows(idx, 50), 3, 50, 20), xs):
+    with lanes_calls():
+        flat, gathered = flat_rows(idx, 50), gather_rows(xs, flat_rows(idx, 50), 3, 50, 20)
+    assert torch.equal(flat, flat_rows.python(idx, 50))
+    for a, b, x in zip(gathered, gather_rows.python(xs, flat, 3, 50, 20), xs):
         assert torch.equal(a, b) and torch.equal(a[1, 5], x[1, idx[1, 5]])
 
     def args():
@@ -92,7 +96,8 @@ def test_policy_head_is_the_python_surrogate_bit_for_bit(weighted, entropy):
         return [act, mean, leaf(3, 1, 3, scale=0.3, gen=g), logp_old, torch.randn(3, 64, generator=g), mask, weight,
                 mask.sum(1).clamp_min(1.0), 0.2, 0.01, entropy]
     assert_same_bits(policy_head, args)
-    loss, pl, kl, cf = policy_head(*args())
+    with lanes_calls():
+        loss, pl, kl, cf = policy_head(*args())
     assert pl.shape == kl.shape == cf.shape == (3,) and 0.0 < float(cf.max()) <= 1.0  # some ratios clipped
 
 
@@ -107,10 +112,10 @@ def test_value_head_is_the_python_value_loss_bit_for_bit(clipped):
 
 @pytest.mark.parametrize("variant", [dict(), dict(share_policy=True, critic_per_agent=True),
                                      dict(algo="mixgreedy", features="rich"), dict(encoder="set")])
-def test_mappo_trains_to_the_same_bits_with_torchscript_or_python(variant):
+def test_mappo_lanes_train_to_the_same_bits_with_torchscript_or_python(variant):
     tc = TrainConfig(**{**BASE, **variant})
-    a = MAPPO(ENV, tc)
-    b = MAPPO(ENV, tc)
+    a = MAPPO(ENV, tc, lanes=2)
+    b = MAPPO(ENV, tc, lanes=2)
     b.load_state_dict(copy.deepcopy(a.state_dict()))
     out_a = [a.iterate() for _ in range(2)]
     with python_only():
@@ -131,7 +136,7 @@ def test_a_function_torchscript_cannot_read_runs_as_python_with_a_warning():
             return x
 
     fn = scripted(needs_python)
-    with pytest.warns(RuntimeWarning, match="could not compile needs_python"):
+    with pytest.warns(RuntimeWarning, match="could not compile needs_python"), lanes_calls():
         assert torch.equal(fn(torch.ones(2)), torch.full((2,), 2.0))
     assert fn._compiled is fn.python
     Scripted.instances.remove(fn)
@@ -145,16 +150,16 @@ def test_torchscript_can_be_turned_off(monkeypatch):
     Scripted.instances.remove(fn)
 
 
-def test_no_grad_calls_run_as_python_and_grad_calls_in_torchscript():
+def test_scripted_functions_run_in_torchscript_only_inside_lanes_calls():
     fn = scripted(_plus_one)
     fn._compile()
     calls = []
     plain = fn.python
     fn.python = lambda x: calls.append(1) or plain(x)
-    x = torch.ones(3, requires_grad=True)
-    assert torch.equal(fn(x), torch.full((3,), 2.0)) and calls == []  # autograd on: TorchScript
-    with torch.no_grad():
-        assert torch.equal(fn(x), torch.full((3,), 2.0)) and calls == [1]  # a rollout's call: Python
+    x = torch.ones(3)
+    with lanes_calls():
+        assert torch.equal(fn(x), torch.full((3,), 2.0)) and calls == []  # an update lane's call: TorchScript
+    assert torch.equal(fn(x), torch.full((3,), 2.0)) and calls == [1]  # anywhere else: Python
     Scripted.instances.remove(fn)
 
 

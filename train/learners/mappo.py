@@ -31,6 +31,7 @@ from tirelay.train.networks.actions import ActionMap
 from tirelay.train.networks.models import make_actor, make_critic
 from tirelay.train.networks.nets import Rows, clip_grad_norm_per_member, gaussian_log_prob, take
 from tirelay.train.learners.ppo_heads import policy_head, value_head
+from tirelay.train.networks.scripted import lanes_calls
 from tirelay.train.learners.population import PopulationLearner
 from tirelay.train.learners.valuenorm import ValueNorm
 
@@ -299,7 +300,8 @@ class MAPPO(PopulationLearner):
 
     def _part_grads(self, b: "Batch", mb_a: torch.Tensor, mb_c: torch.Tensor, cnt: torch.Tensor, n_c: int,
                     entropy: bool) -> tuple[list[torch.Tensor | None], dict]:
-        loss, diag = self._loss(b, mb_a, mb_c, cnt, n_c, entropy)
+        with lanes_calls():  # the forward in a few TorchScript calls, each without the GIL (scripted.py)
+            loss, diag = self._loss(b, mb_a, mb_c, cnt, n_c, entropy)
         return list(torch.autograd.grad(loss, self._params, allow_unused=True)), diag
 
     def _lane_pool(self) -> ThreadPoolExecutor:

@@ -3,9 +3,11 @@
 A function compiled by `torch.jit.script` runs all its ops inside one call that releases
 Python's lock (the GIL); the same ops called one by one from Python take the lock back after
 every op, and two lanes' threads then wait on each other at every small op (docs/training.md,
-"One call per chunk of work"). Only calls with autograd on (the update's) run in TorchScript: a
-no-grad call (rollouts, evaluation, the training batch's values) has one thread to itself, and
-there the interpreter's per-op cost, a little above eager's, buys nothing.
+"One call per chunk of work"). So the functions run in TorchScript only inside `lanes_calls()`,
+which MAPPO's update lanes enter on each of their threads; everywhere else (one lane, rollouts,
+evaluation, the off-policy learners' updates on intra-op threads) a thread has the interpreter to
+itself and TorchScript's per-op cost, no lower than eager's, buys nothing (measured: 0.99-1.00x on
+one lane, 0.94-0.98x for MADDPG and MASAC on two intra-op threads), so they run as Python there.
 The interpreter runs unoptimised (no autodiff subgraphs, no fusion: the graph executor's
 `optimize` flag is off around each call, and it is thread-local), so every op is the eager op
 and records its usual autograd node: forward and backward are bit for bit the eager ones.
@@ -30,7 +32,8 @@ def torchscript_enabled() -> bool:
 
 
 class Scripted:
-    """`fn` compiled with TorchScript at its first call, then called with optimisation off.
+    """`fn` compiled with TorchScript at its first call inside `lanes_calls()`, then called there
+    with optimisation off; plain Python outside.
 
     The plain function stays available as `.python` (and is what runs when TorchScript is off or
     cannot compile it: a warning says so)."""
@@ -59,8 +62,8 @@ class Scripted:
             return self._compiled
 
     def __call__(self, *args):
-        if not torch.is_grad_enabled():  # rollouts, evaluation: one thread, where TorchScript's per-op
-            return self.python(*args)  # cost (a little above eager's) buys nothing
+        if not getattr(_lanes, "on", False):
+            return self.python(*args)
         fn = self._compiled or self._compile()
         if fn is self.python:
             return fn(*args)
@@ -70,6 +73,20 @@ class Scripted:
             return fn(*args)
         finally:
             torch._C._set_graph_executor_optimize(before)
+
+
+_lanes = threading.local()
+
+
+@contextlib.contextmanager
+def lanes_calls() -> Iterator[None]:
+    """Inside the block, on this thread, scripted functions run in TorchScript (update lanes)."""
+    before = getattr(_lanes, "on", False)
+    _lanes.on = True
+    try:
+        yield
+    finally:
+        _lanes.on = before
 
 
 @contextlib.contextmanager
