@@ -26,7 +26,7 @@ from tirelay.train.algos import make_learner
 from tirelay.train.allocator import keep_freed_memory
 from tirelay.train.config import TrainConfig
 from tirelay.train.networks.nets import clip_grad_norm_per_member
-from tirelay.train.networks.scripted import python_only
+from tirelay.train.networks.scripted import lanes_calls, python_only
 
 keep_freed_memory()
 torch.set_num_threads(1)
@@ -78,7 +78,7 @@ def lane_costs(how: str) -> None:
     print(f"-- the update's functions {how}")
     print(f"one lane's part alone                               {ms(part, 50):7.2f} ms")
     CountCalls.calls = 0
-    with CountCalls():
+    with CountCalls(), lanes_calls():  # as a lane runs it
         learner._loss(batch, *parts[0], cnt, rows, True)
     print(f"torch calls from Python in its forward pass        {CountCalls.calls:7d} (ops, views, attribute reads)")
     times: list[float] = []

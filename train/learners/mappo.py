@@ -30,9 +30,9 @@ from tirelay.train.learners.gae import gae, next_values_for
 from tirelay.train.networks.actions import ActionMap
 from tirelay.train.networks.models import make_actor, make_critic
 from tirelay.train.networks.nets import Rows, clip_grad_norm_per_member, gaussian_log_prob, take
-from tirelay.train.learners.ppo_heads import policy_head, value_head
 from tirelay.train.networks.scripted import lanes_calls
 from tirelay.train.learners.population import PopulationLearner
+from tirelay.train.learners.ppo_heads import policy_head, value_head
 from tirelay.train.learners.valuenorm import ValueNorm
 
 # MAPPO's learning metrics of one iteration (metrics.csv columns after the episode ones)
@@ -252,12 +252,12 @@ class MAPPO(PopulationLearner):
         the entropy bonus with `entropy`. Returns the loss and the per-member diagnostics."""
         tc = self.tc
         rows = Rows(mb_a, b.obs.shape[1])  # every actor tensor's rows: one flat index, one call
-        m, act, obs, logp_old, adv, *weight = rows.many(b.mask, b.act, b.obs, b.logp, b.adv,
-                                                        *([] if b.weight is None else [b.weight]))
+        fields = [b.mask, b.act, b.obs, b.logp, b.adv] + ([] if b.weight is None else [b.weight])
+        m, act, obs, logp_old, adv, *weight = rows.many(*fields)
         agent = (mb_a // (self.T * self.Wr)) if self.actor.shared else None
         loss, policy_loss, approx_kl, clip_frac = policy_head(
-            act, self.actor.mean(obs, agent), self.actor.log_std, logp_old, adv, m, weight[0] if weight else None, cnt,
-            tc.clip, tc.ent_coef, entropy)
+            act, self.actor.mean(obs, agent), self.actor.log_std, logp_old, adv, m, weight[0] if weight else None,
+            cnt, tc.clip, tc.ent_coef, entropy)
 
         C = self.n_critics
         rows_c = Rows(mb_c, b.state.shape[1])

@@ -15,19 +15,20 @@ from torch import nn
 
 from tirelay.train.networks.scripted import scripted
 
-LOG_2PI = 1.8378770664093453  # math.log(2 * math.pi), as a literal for TorchScript (checked below)
-assert LOG_2PI == math.log(2 * math.pi)
+LOG_2PI = math.log(2 * math.pi)
 
 
-def _gaussian_log_prob(actions: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+# TorchScript reads no module globals: LOG_2PI comes in as a default argument (a constant to it)
+def _gaussian_log_prob(actions: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor,
+                       log_2pi: float = LOG_2PI) -> torch.Tensor:
     """Diagonal Gaussian log-density summed over the last dim (log_std broadcasts)."""
     z = (actions - mean) * torch.exp(-log_std)
-    return (-0.5 * z * z - log_std).sum(-1) - 0.5 * actions.shape[-1] * 1.8378770664093453  # LOG_2PI
+    return (-0.5 * z * z - log_std).sum(-1) - 0.5 * actions.shape[-1] * log_2pi
 
 
-def _gaussian_entropy(log_std: torch.Tensor) -> torch.Tensor:
+def _gaussian_entropy(log_std: torch.Tensor, log_2pi: float = LOG_2PI) -> torch.Tensor:
     """(P,) entropy of each member's diagonal Gaussian, log_std (P, 1, act_dim)."""
-    return (log_std[:, 0, :] + 0.5 * (1.0 + 1.8378770664093453)).sum(-1)  # 1 + LOG_2PI
+    return (log_std[:, 0, :] + 0.5 * (1.0 + log_2pi)).sum(-1)
 
 
 gaussian_log_prob = scripted(_gaussian_log_prob)

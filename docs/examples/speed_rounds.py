@@ -1,0 +1,83 @@
+"""Interleaved rounds of `train_speed.py` under an old checkout and this one, and the table of their
+ratios (docs/training.md, issue 14's end-to-end figures). Each round runs every setting once under
+each checkout, old first; the machine's speed drifts, so only a round's own ratio compares:
+
+    python docs/examples/speed_rounds.py /path/to/2d57933-checkout 4 results.csv      # ~15 minutes
+    python docs/examples/speed_rounds.py /path/to/2d57933-checkout 4 more.csv mappo mixgreedy masac maddpg
+    python docs/examples/speed_rounds.py --table results.csv more.csv                # the table again
+
+The old checkout runs on one torch thread (2d57933's default), this one on two: update lanes for
+MAPPO and Mix-Greedy MAPPO, intra-op threads for MASAC and MADDPG. Settings: the defaults of each
+learner and, for the two MAPPOs, 1024 worlds x 64 steps x 5 epochs x 4 minibatches. Run it with
+the machine otherwise idle, from a directory outside both checkouts (e.g. /tmp): this checkout is
+the installed editable package, the old one is put first on PYTHONPATH, so it needs the links the
+installed package's `package-dir` mapping stands for (in the old checkout: `ln -s ../kernels
+tirelay/kernels; ln -s ../train tirelay/train`).
+"""
+import collections
+import csv
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+BIG = ["worlds=1024", "rollout_steps=64", "epochs=5", "minibatches=4"]
+SETTINGS = {"mappo": ("mappo", []), "mappo-1024": ("mappo", BIG), "mixgreedy": ("mixgreedy", []),
+            "mixgreedy-1024": ("mixgreedy", BIG), "masac": ("masac", []), "maddpg": ("maddpg", [])}
+
+
+def speed(checkout: Path | None, algo: str, threads: int, fields: list[str]) -> int:
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)  # this checkout: the installed (editable) package
+    if checkout is not None:
+        env["PYTHONPATH"] = str(checkout)
+    out = subprocess.run([sys.executable, str(HERE / "train_speed.py"), algo, str(threads), *fields], env=env,
+                         capture_output=True, text=True, check=True).stdout
+    return int(out.split()[-1])
+
+
+def table(paths: list[str]) -> None:
+    rounds = collections.defaultdict(dict)
+    for path in paths:
+        for row in csv.DictReader(open(path)):
+            rounds[(row["setting"], row["round"], path)][row["checkout"]] = int(row["world_steps_per_s"])
+    by = collections.defaultdict(list)
+    for (setting, _, _), v in rounds.items():
+        if len(v) == 2:
+            by[setting].append(v)
+    print("| learner, setting | rounds | old, 1 thread | new, 2 threads | new / old (median, range) |")
+    print("|---|---|---|---|---|")
+    for setting in [s for s in SETTINGS if s in by]:
+        vs = by[setting]
+        ratios = [v["new"] / v["old"] for v in vs]
+        print(f"| {setting} | {len(vs)} | {statistics.median(v['old'] for v in vs):,.0f} | "
+              f"{statistics.median(v['new'] for v in vs):,.0f} | {statistics.median(ratios):.2f}x "
+              f"({min(ratios):.2f}-{max(ratios):.2f}) |")
+
+
+def main() -> None:
+    if sys.argv[1] == "--table":
+        table(sys.argv[2:])
+        return
+    old, n_rounds, out = Path(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+    settings = sys.argv[4:] or list(SETTINGS)
+    unknown = sorted(set(settings) - set(SETTINGS))
+    if unknown:
+        sys.exit(f"unknown settings {unknown}; choose from {list(SETTINGS)}")
+    with open(out, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["round", "setting", "checkout", "world_steps_per_s", "time"])
+        for r in range(1, n_rounds + 1):
+            for name in settings:
+                algo, fields = SETTINGS[name]
+                for label, checkout, threads in (("old", old, 1), ("new", None, 2)):
+                    writer.writerow([r, name, label, speed(checkout, algo, threads, fields), time.strftime("%H:%M:%S")])
+                    f.flush()
+    table([out])
+
+
+if __name__ == "__main__":
+    main()
