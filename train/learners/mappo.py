@@ -254,10 +254,11 @@ class MAPPO(PopulationLearner):
         rows = Rows(mb_a, b.obs.shape[1])  # every actor tensor's rows: one flat index, one call
         fields = [b.mask, b.act, b.obs, b.logp, b.adv] + ([] if b.weight is None else [b.weight])
         m, act, obs, logp_old, adv, *weight = rows.many(*fields)
+        weight = weight[0] if weight else None
         agent = (mb_a // (self.T * self.Wr)) if self.actor.shared else None
         loss, policy_loss, approx_kl, clip_frac = policy_head(
-            act, self.actor.mean(obs, agent), self.actor.log_std, logp_old, adv, m, weight[0] if weight else None,
-            cnt, tc.clip, tc.ent_coef, entropy)
+            act, self.actor.mean(obs, agent), self.actor.log_std, logp_old, adv, m, weight, cnt, tc.clip,
+            tc.ent_coef, entropy)
 
         C = self.n_critics
         rows_c = Rows(mb_c, b.state.shape[1])

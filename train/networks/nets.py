@@ -68,7 +68,8 @@ def pop_mlp(x: torch.Tensor, weights: List[torch.Tensor], biases: List[torch.Ten
 
 class Rows:
     """Rows idx (P, m) of each member of tensors with B rows per member: the flat index computed
-    once, then one index_select per tensor, `rows(x)`: (P, B, ...) -> (P, m, ...). A PPO minibatch and
+    once, then one index_select per tensor, `rows(x)`: (P, B, ...) -> (P, m, ...), or for several
+    tensors in one call, `rows.many(x, y, ...)`. A PPO minibatch and
     a replay sample read half a dozen tensors or more with the same rows."""
 
     def __init__(self, idx: torch.Tensor, B: int) -> None:

@@ -27,7 +27,11 @@ from typing import Callable, Iterator
 import torch
 
 
+_lanes = threading.local()  # .on: this thread is in an update lane (`lanes_calls`)
+
+
 def torchscript_enabled() -> bool:
+    """TorchScript is available and not turned off (TIRELAY_TORCHSCRIPT=0)."""
     return os.environ.get("TIRELAY_TORCHSCRIPT", "1") != "0" and hasattr(torch.jit, "script")
 
 
@@ -73,9 +77,6 @@ class Scripted:
             return fn(*args)
         finally:
             torch._C._set_graph_executor_optimize(before)
-
-
-_lanes = threading.local()
 
 
 @contextlib.contextmanager
