@@ -24,7 +24,7 @@ import copy
 
 import torch
 
-from tirelay.train.networks.nets import clip_grad_norm_per_member
+from tirelay.train.learners.optim import FlatAdam
 from tirelay.train.learners.offpolicy import OffPolicyLearner, explained_variance, joint_action, masked_mean, td_target
 from tirelay.train.networks.offpolicy_nets import QCritic, TanhActor, soft_update
 
@@ -50,8 +50,8 @@ class MADDPG(OffPolicyLearner):
         self.init_replicas(self.actor, self.critic)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=tc.pi_lr, eps=tc.adam_eps, foreach=True)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=tc.q_lr, eps=tc.adam_eps, foreach=True)
+        self.actor_opt = FlatAdam(self.actor.parameters(), lr=tc.pi_lr, eps=tc.adam_eps)
+        self.critic_opt = FlatAdam(self.critic.parameters(), lr=tc.q_lr, eps=tc.adam_eps)
         self._eye = torch.eye(N, dtype=torch.bool)
 
     def explore_std(self) -> float:
@@ -90,7 +90,7 @@ class MADDPG(OffPolicyLearner):
         critic_loss = 0.5 * ((q - y) ** 2).mean(1)  # (S,)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.sum().backward()
-        gn_c = clip_grad_norm_per_member(list(self.critic.parameters()), tc.max_grad_norm)
+        gn_c = self.critic_opt.clip_group(0, tc.max_grad_norm)
         self.critic_opt.step()
 
         # actor i's joint action: its own μ_i(o_i), the others' from the buffer -> (S, N*B, N*A)
@@ -105,7 +105,7 @@ class MADDPG(OffPolicyLearner):
         actor_loss = -masked_mean(q_pi, alive.transpose(1, 2), 2)  # (S, N)
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.sum().backward()
-        gn_a = clip_grad_norm_per_member(list(self.actor.parameters()), tc.max_grad_norm)
+        gn_a = self.actor_opt.clip_group(0, tc.max_grad_norm)
         self.actor_opt.step()
 
         soft_update(self.critic_target, self.critic, tc.tau)

@@ -27,9 +27,10 @@ from tirelay.train.config import TrainConfig
 from tirelay.train.learners.explore import behaviour_log_prob, replace_actions
 from tirelay.train.networks.features import distance_potential, nfz_potential
 from tirelay.train.learners.gae import gae, next_values_for
+from tirelay.train.learners.optim import FlatAdam
 from tirelay.train.networks.actions import ActionMap
 from tirelay.train.networks.models import make_actor, make_critic
-from tirelay.train.networks.nets import Rows, clip_grad_norm_per_member, gaussian_log_prob, take
+from tirelay.train.networks.nets import Rows, gaussian_log_prob, take
 from tirelay.train.networks.scripted import lanes_calls
 from tirelay.train.learners.population import PopulationLearner
 from tirelay.train.learners.ppo_heads import policy_head, value_head
@@ -109,9 +110,8 @@ class MAPPO(PopulationLearner):
             self.actor.init_replica(s, g)
             self.critic.init_replica(s, g)
         self._params = list(self.actor.parameters()) + list(self.critic.parameters())
-        self.opt = torch.optim.Adam([{"params": list(self.actor.parameters()), "lr": tc.lr},
-                                     {"params": list(self.critic.parameters()), "lr": tc.critic_lr}],
-                                    eps=tc.adam_eps, foreach=True)
+        self.opt = FlatAdam([{"params": list(self.actor.parameters()), "lr": tc.lr},
+                             {"params": list(self.critic.parameters()), "lr": tc.critic_lr}], eps=tc.adam_eps)
         self.value_norm = ValueNorm(self.critic.pop, tc.value_norm_beta, enabled=tc.value_norm)
         self.iteration = 0
         self.env_steps = 0  # world-steps per replica so far
@@ -291,12 +291,18 @@ class MAPPO(PopulationLearner):
         parts = list(zip(torch.tensor_split(mb_a, self.lanes, dim=1), torch.tensor_split(mb_c, self.lanes, dim=1)))
         others = [self._lane_pool().submit(self._part_grads, b, pa, pc, cnt, n_c, False) for pa, pc in parts[1:]]
         grads, diag = self._part_grads(b, *parts[0], cnt, n_c, True)
-        for other in others:
-            more, d = other.result()
+        results = [other.result() for other in others]
+        for more, d in results[:-1]:
             grads = [g if h is None else (h if g is None else g + h) for g, h in zip(grads, more)]
             diag = {k: v + d[k] for k, v in diag.items()}
-        for p, g in zip(self._params, grads):
-            p.grad = g
+        more, d = results[-1]
+        diag = {k: v + d[k] for k, v in diag.items()}
+        # the last sum straight into the optimiser's flat gradient buffer (optim.FlatAdam)
+        for p, view, g, h in zip(self._params, self.opt.grad_views(0) + self.opt.grad_views(1), grads, more):
+            if g is not None and h is not None:
+                p.grad = torch.add(g, h, out=view)
+            else:
+                p.grad = g if h is None else h
         return diag
 
     def _part_grads(self, b: "Batch", mb_a: torch.Tensor, mb_c: torch.Tensor, cnt: torch.Tensor, n_c: int,
@@ -321,7 +327,6 @@ class MAPPO(PopulationLearner):
         frac = self._lr_frac()
         self.opt.param_groups[0]["lr"] = tc.lr * frac
         self.opt.param_groups[1]["lr"] = tc.critic_lr * frac
-        actor_params, critic_params = list(self.actor.parameters()), list(self.critic.parameters())
         sums: dict[str, torch.Tensor] = {}
         n_mb = 0
         for _ in range(tc.epochs):
@@ -330,8 +335,8 @@ class MAPPO(PopulationLearner):
                                   torch.tensor_split(perm_a, tc.minibatches, dim=1)):
                 self.opt.zero_grad(set_to_none=True)
                 diag = self._minibatch_grads(b, mb_a, mb_c)
-                diag["actor_grad_norm"] = clip_grad_norm_per_member(actor_params, tc.max_grad_norm)
-                diag["critic_grad_norm"] = clip_grad_norm_per_member(critic_params, tc.max_grad_norm)
+                diag["actor_grad_norm"] = self.opt.clip_group(0, tc.max_grad_norm)  # per member, as
+                diag["critic_grad_norm"] = self.opt.clip_group(1, tc.max_grad_norm)  # nets.clip_grad_norm_per_member
                 self.opt.step()
                 for k, v in diag.items():
                     sums[k] = sums[k] + v if k in sums else v.clone()

@@ -21,7 +21,7 @@ import math
 
 import torch
 
-from tirelay.train.networks.nets import clip_grad_norm_per_member
+from tirelay.train.learners.optim import FlatAdam
 from tirelay.train.learners.offpolicy import OffPolicyLearner, explained_variance, joint_action, masked_mean, td_target
 from tirelay.train.networks.offpolicy_nets import QCritic, SquashedGaussianActor, soft_update
 
@@ -48,9 +48,9 @@ class MASAC(OffPolicyLearner):
         self.init_replicas(self.actor, self.critic)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = torch.nn.Parameter(torch.full((S, N), math.log(tc.alpha_init)))
-        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=tc.pi_lr, eps=tc.adam_eps, foreach=True)
-        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=tc.q_lr, eps=tc.adam_eps, foreach=True)
-        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=tc.alpha_lr, eps=tc.adam_eps, foreach=True)
+        self.actor_opt = FlatAdam(self.actor.parameters(), lr=tc.pi_lr, eps=tc.adam_eps)
+        self.critic_opt = FlatAdam(self.critic.parameters(), lr=tc.q_lr, eps=tc.adam_eps)
+        self.alpha_opt = FlatAdam([self.log_alpha], lr=tc.alpha_lr, eps=tc.adam_eps)
 
     def _nets(self) -> dict:
         return {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target,
@@ -94,7 +94,7 @@ class MASAC(OffPolicyLearner):
         critic_loss = 0.5 * ((q - y[:, None]) ** 2).mean(2).sum(1)  # (S,)
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.sum().backward()
-        gn_c = clip_grad_norm_per_member(list(self.critic.parameters()), tc.max_grad_norm)
+        gn_c = self.critic_opt.clip_group(0, tc.max_grad_norm)
         self.critic_opt.step()
 
         a_pi, logp = self._policy(batch["obs"])
@@ -104,7 +104,7 @@ class MASAC(OffPolicyLearner):
         actor_loss = ((alpha[:, None] * logp * alive).sum(-1) - q_pi).mean(1)  # (S,)
         self.actor_opt.zero_grad(set_to_none=True)
         actor_loss.sum().backward()
-        gn_a = clip_grad_norm_per_member(list(self.actor.parameters()), tc.max_grad_norm)
+        gn_a = self.actor_opt.clip_group(0, tc.max_grad_norm)
         self.actor_opt.step()
 
         a_loss = alpha_loss(self.log_alpha, logp, alive, tc.target_entropy)

@@ -1,0 +1,218 @@
+"""Adam over one flat buffer per parameter group, bit for bit torch's foreach Adam.
+
+The learners step small population networks, so most of an optimiser step is per-tensor
+overhead: torch's foreach ops loop over the tensors on the CPU (a dispatch, a scalar wrapped
+into a tensor, an output allocated for each), and torch.optim.Adam adds its bookkeeping
+(checks, grouping by device and dtype, two `.item()` per parameter). `FlatAdam` moves each
+group's parameters into one contiguous buffer (every parameter becomes a view of it, in group
+order, so the modules do not notice), keeps the gradients and both moment estimates in buffers
+of the same layout, and runs each of Adam's elementwise ops once per group. Adam is elementwise,
+so the parameters and the state are the same bits as torch's (tests/test_train_optim.py).
+`clip_group` is `nets.clip_grad_norm_per_member` on the flat gradient: the same per-parameter
+sums of squares in the same order, one op for the squares and one for the scaling.
+
+Anything off that path runs torch's own step: a parameter without a gradient, amsgrad, weight
+decay, maximize, fused or capturable, a tensor lr or betas, parameters of other dtypes or
+devices. The state dict is torch.optim.Adam's (a parameter's state tensors are views of the
+group's buffers), so checkpoints load either way.
+"""
+
+from __future__ import annotations
+
+
+import torch
+
+from tirelay.train.networks.nets import clip_grad_norm_per_member
+
+
+class _FlatGroup:
+    """One parameter group's buffers: parameters, gradients, moments and step counts, with
+    every parameter's slice of them as a view of its shape."""
+
+    def __init__(self, params: list[torch.nn.Parameter]) -> None:
+        self.params = params
+        self.sizes = [p.numel() for p in params]
+        self.offsets = [0]
+        for n in self.sizes:
+            self.offsets.append(self.offsets[-1] + n)
+        total = self.offsets[-1]
+        self.data = torch.empty(total, dtype=params[0].dtype)
+        with torch.no_grad():
+            for p, view in zip(params, self.views(self.data)):
+                view.copy_(p)
+                p.data = view  # the module's parameter now lives in the flat buffer
+        self.grad = torch.zeros(total, dtype=params[0].dtype)
+        self.grad_views = self.views(self.grad)
+        self.exp_avg = torch.zeros(total, dtype=params[0].dtype)
+        self.exp_avg_sq = torch.zeros(total, dtype=params[0].dtype)
+        self.steps = torch.zeros(len(params), dtype=torch.float32)  # torch's per-parameter step counts
+        # (P,) members of every parameter (its leading dim) when they agree: per-member clipping
+        members = {p.shape[0] if p.dim() else 0 for p in params}
+        self.members = members.pop() if len(members) == 1 else 0
+        self.member_of: torch.Tensor | None = None
+        if self.members:
+            self.member_of = torch.cat([torch.arange(self.members).repeat_interleave(n // self.members)
+                                        for n in self.sizes])
+
+    def views(self, flat: torch.Tensor) -> list[torch.Tensor]:
+        return [flat[a:b].view(p.shape) for p, a, b in zip(self.params, self.offsets, self.offsets[1:])]
+
+    def state_for(self, k: int) -> dict:
+        """Parameter k's Adam state as torch keeps it, as views of the buffers."""
+        return {"step": self.steps[k], "exp_avg": self.views(self.exp_avg)[k],
+                "exp_avg_sq": self.views(self.exp_avg_sq)[k]}
+
+    def gather_grads(self) -> bool:
+        """Every parameter's gradient into the flat buffer (p.grad then is its view); False if some
+        parameter has none (torch's step skips those)."""
+        complete = True
+        for p, view in zip(self.params, self.grad_views):
+            g = p.grad
+            if g is None:
+                complete = False
+            elif g is not view:
+                if g.data_ptr() != view.data_ptr():
+                    view.copy_(g)
+                p.grad = view
+        return complete
+
+
+class FlatAdam(torch.optim.Adam):
+    """torch.optim.Adam(foreach=True) on flat per-group buffers; see the module docstring."""
+
+    def __init__(self, params, **kwargs) -> None:
+        kwargs.setdefault("foreach", True)
+        super().__init__(params, **kwargs)
+        self._flat: list[_FlatGroup | None] = [self._flatten(g) for g in self.param_groups]
+
+    def _flatten(self, group: dict) -> _FlatGroup | None:
+        params = group["params"]
+        p0 = params[0]
+        if any(p.dtype != p0.dtype or p.device != p0.device or p.is_complex() or p.device.type != "cpu"
+               for p in params):
+            return None
+        return _FlatGroup(params)
+
+    def _lean(self, index: int) -> bool:
+        group = self.param_groups[index]
+        return (self._flat[index] is not None and group["foreach"] and group["weight_decay"] == 0
+                and not (group["amsgrad"] or group["maximize"] or group["capturable"] or group["differentiable"]
+                         or group["fused"])
+                and not torch.is_tensor(group["lr"]) and not any(torch.is_tensor(b) for b in group["betas"]))
+
+    def grad_views(self, index: int) -> list[torch.Tensor]:
+        """Group `index`'s gradient slices, each shaped as its parameter: write gradients here (and
+        set them as p.grad) to skip the copy that `step` would make."""
+        flat = self._flat[index]
+        if flat is None:
+            raise ValueError(f"parameter group {index} is not flat (mixed dtypes or devices)")
+        return flat.grad_views
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        if not set_to_none:
+            super().zero_grad(set_to_none=False)
+            return
+        for group in self.param_groups:
+            for p in group["params"]:
+                p.grad = None
+
+    def clip_group(self, index: int, max_norm: float) -> torch.Tensor:
+        """`clip_grad_norm_per_member` of group `index`'s parameters: (P,) norms before clipping."""
+        flat = self._flat[index]
+        params = self.param_groups[index]["params"]
+        if flat is None or not flat.members or not flat.gather_grads():
+            return clip_grad_norm_per_member(params, max_norm)
+        P = flat.members
+        sums = [sq.view(P, -1).sum(1) for sq in flat.grad.pow(2).split(flat.sizes)]  # per parameter, in order
+        norm = torch.stack(sums).sum(0).sqrt()
+        scale = (max_norm / (norm + 1e-6)).clamp(max=1.0)
+        flat.grad.mul_(scale.index_select(0, flat.member_of))
+        return norm
+
+    @torch.no_grad()
+    def step(self, closure=None):
+        if closure is not None:  # torch's semantics for a closure
+            return super().step(closure)
+        for index in range(len(self.param_groups)):
+            self.step_group(index)
+        return None
+
+    @torch.no_grad()
+    def step_group(self, index: int) -> None:
+        """One Adam step of param_groups[index]: torch's foreach ops, in its order, on the flat buffers."""
+        flat = self._flat[index]
+        group = self.param_groups[index]
+        if flat is None or not flat.gather_grads() or not self._lean(index):
+            self._torch_step(index)
+            return
+        for k, p in enumerate(flat.params):
+            if self.state[p].get("exp_avg") is None:  # first step: torch's lazy zeros, as views
+                self.state[p] = flat.state_for(k)
+        beta1, beta2 = group["betas"]
+        lr, eps = group["lr"], group["eps"]
+        flat.steps.add_(torch.tensor(1.0), alpha=1.0)
+        counts = flat.steps.tolist()  # the float32 counts, as torch's .item() reads them
+        if len(set(counts)) > 1:  # parameters stepped different numbers of times: per-tensor scalars
+            self._views_step(index, counts)
+            return
+        n = counts[0]
+        step_size = (lr / (1 - beta1 ** n)) * -1
+        bias_correction2_sqrt = (1 - beta2 ** n) ** 0.5
+        g = flat.grad
+        flat.exp_avg.lerp_(g, 1 - beta1)
+        flat.exp_avg_sq.mul_(beta2)
+        flat.exp_avg_sq.addcmul_(g, g, value=1 - beta2)
+        denom = flat.exp_avg_sq.sqrt()
+        denom.div_(bias_correction2_sqrt)
+        denom.add_(eps)
+        flat.data.addcdiv_(flat.exp_avg, denom, value=step_size)
+
+    def _views_step(self, index: int, counts: list[float]) -> None:
+        """The step with each parameter's own count (its step already advanced), on the views."""
+        flat, group = self._flat[index], self.param_groups[index]
+        beta1, beta2 = group["betas"]
+        lr, eps = group["lr"], group["eps"]
+        params, grads = flat.params, flat.grad_views
+        exp_avgs, exp_avg_sqs = flat.views(flat.exp_avg), flat.views(flat.exp_avg_sq)
+        torch._foreach_lerp_(exp_avgs, grads, 1 - beta1)
+        torch._foreach_mul_(exp_avg_sqs, beta2)
+        torch._foreach_addcmul_(exp_avg_sqs, grads, grads, 1 - beta2)
+        step_size = [(lr / (1 - beta1 ** n)) * -1 for n in counts]
+        denom = torch._foreach_sqrt(exp_avg_sqs)
+        torch._foreach_div_(denom, [(1 - beta2 ** n) ** 0.5 for n in counts])
+        torch._foreach_add_(denom, eps)
+        torch._foreach_addcdiv_(params, exp_avgs, denom, step_size)
+
+    def _torch_step(self, index: int) -> None:
+        """torch's own step for one group (the other groups' gradients hidden from it)."""
+        flat = self._flat[index]
+        if flat is not None and self._lean(index):  # else torch keeps its own state (e.g. amsgrad's maxima)
+            for k, p in enumerate(flat.params):
+                if p.grad is not None and self.state[p].get("exp_avg") is None:
+                    self.state[p] = flat.state_for(k)  # state in the buffers, so the lean path can follow
+        others = self.param_groups[:index] + self.param_groups[index + 1:]
+        saved = [[p.grad for p in g["params"]] for g in others]
+        for g in others:
+            for p in g["params"]:
+                p.grad = None
+        try:
+            super().step()
+        finally:
+            for g, grads in zip(others, saved):
+                for p, grad in zip(g["params"], grads):
+                    p.grad = grad
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        super().load_state_dict(state_dict)
+        for index, flat in enumerate(self._flat):  # torch's loader made new tensors: back into the buffers
+            if flat is None:
+                continue
+            for k, p in enumerate(flat.params):
+                loaded = self.state.get(p)
+                if not loaded:
+                    continue
+                views = flat.state_for(k)
+                views["step"].copy_(loaded["step"])
+                views["exp_avg"].copy_(loaded["exp_avg"])
+                views["exp_avg_sq"].copy_(loaded["exp_avg_sq"])
+                self.state[p] = {**loaded, **views}
