@@ -146,3 +146,49 @@ def test_gradients_written_into_the_grad_views_are_stepped_without_a_copy():
     flat.step()
     _assert_same(a + c, fa + fc)
     assert all(p.grad is v for p, v in zip(fa, flat.grad_views(0)))
+
+
+# ------------------------------------------------------------------ in the learners
+class _TorchAdam(torch.optim.Adam):
+    """torch's Adam with the calls the learners make of FlatAdam, done as before FlatAdam."""
+
+    def clip_group(self, index, max_norm):
+        return clip_grad_norm_per_member(self.param_groups[index]["params"], max_norm)
+
+    def grad_views(self, index):
+        return [torch.empty_like(p) for p in self.param_groups[index]["params"]]
+
+    def zero_grad_views(self):
+        self.zero_grad(set_to_none=True)
+
+
+def _with_torch_adam(learner):
+    for name in ("opt", "actor_opt", "critic_opt", "alpha_opt"):
+        if hasattr(learner, name):
+            opt = getattr(learner, name)
+            groups = [{"params": g["params"], "lr": g["lr"]} for g in opt.param_groups]
+            setattr(learner, name, _TorchAdam(groups, eps=opt.defaults["eps"], foreach=True))
+    return learner
+
+
+@pytest.mark.parametrize("algo,lanes,extra", [
+    ("mappo", 1, {}), ("mappo", 2, {}), ("mixgreedy", 2, {"critic_per_agent": True}),
+    ("masac", 1, {"warmup_steps": 32, "batch_size": 32}), ("maddpg", 1, {"warmup_steps": 32, "batch_size": 32})])
+def test_learners_train_to_the_same_bits_with_flat_adam_as_with_torch_adam(algo, lanes, extra):
+    from tirelay.config import RelayConfig
+    from tirelay.train.algos import make_learner
+    from tirelay.train.config import TrainConfig
+
+    env = RelayConfig(n_uavs=2, n_ground=3, max_steps=10, nfz_mode="destroy", n_nfz=6, battery_mah=400.0)
+    tc = TrainConfig.from_dict({"algo": algo, "worlds": 16, "rollout_steps": 8, "hidden": 16, "steps": 10_000,
+                                "seeds": 2, "epochs": 2, "minibatches": 2, **extra})
+    flat, ref = make_learner(env, tc, lanes=lanes), _with_torch_adam(make_learner(env, tc, lanes=lanes))
+    for _ in range(3):
+        m_flat, m_ref = flat.iterate(), ref.iterate()
+    for k in m_ref:
+        assert torch.equal(m_flat[k], m_ref[k]) or (m_flat[k].isnan() & m_ref[k].isnan()).all(), k
+    a, b = flat.state_dict(), ref.state_dict()
+    for net in ("actor", "critic"):
+        _assert_same(list(a[net].values()), list(b[net].values()))
+    assert not all(torch.equal(x, y) for x, y in zip(a["actor"].values(),
+                                                      make_learner(env, tc).state_dict()["actor"].values()))

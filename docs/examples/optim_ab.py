@@ -1,7 +1,7 @@
 """What FlatAdam (train/learners/optim.py: Adam and the per-member clip on one flat buffer per
 network) buys end to end, measured in one process: two learners with the same seed train side by
 side, iteration for iteration, one with FlatAdam and one with torch.optim.Adam (foreach) and
-`nets.clip_grad_norm_per_member`, as before FlatAdam. Both compute the same bits (the test suite
+`nets.clip_grad_norm_per_member`, as before FlatAdam (gradients set to None before each backward). Both compute the same bits (the test suite
 checks it), so both do the same work, and they see the same machine moment by moment
 (docs/training.md, "Less Python around the arithmetic"):
 
@@ -35,6 +35,9 @@ class TorchAdam(torch.optim.Adam):
 
     def grad_views(self, index: int) -> list[torch.Tensor]:
         return [torch.empty_like(p) for p in self.param_groups[index]["params"]]
+
+    def zero_grad_views(self) -> None:
+        self.zero_grad(set_to_none=True)
 
 
 def as_torch_adam(opt: torch.optim.Optimizer) -> TorchAdam:

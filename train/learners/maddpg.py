@@ -88,7 +88,8 @@ class MADDPG(OffPolicyLearner):
 
         q = self.critic(state, joint_action(batch["action"], alive))[:, 0]
         critic_loss = 0.5 * ((q - y) ** 2).mean(1)  # (S,)
-        self.critic_opt.zero_grad(set_to_none=True)
+        self.critic_opt.zero_grad_views()  # each loss reaches all its network's parameters: backward adds
+        # straight into the optimiser's flat gradient (optim.FlatAdam)
         critic_loss.sum().backward()
         gn_c = self.critic_opt.clip_group(0, tc.max_grad_norm)
         self.critic_opt.step()
@@ -103,7 +104,7 @@ class MADDPG(OffPolicyLearner):
         q_pi = self.critic(states, joint)[:, 0].view(S, N, B)
         self.critic.requires_grad_(True)
         actor_loss = -masked_mean(q_pi, alive.transpose(1, 2), 2)  # (S, N)
-        self.actor_opt.zero_grad(set_to_none=True)
+        self.actor_opt.zero_grad_views()
         actor_loss.sum().backward()
         gn_a = self.actor_opt.clip_group(0, tc.max_grad_norm)
         self.actor_opt.step()

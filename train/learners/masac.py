@@ -92,7 +92,8 @@ class MASAC(OffPolicyLearner):
 
         q = self.critic(state, joint_action(batch["action"], alive))  # (S, 2, B)
         critic_loss = 0.5 * ((q - y[:, None]) ** 2).mean(2).sum(1)  # (S,)
-        self.critic_opt.zero_grad(set_to_none=True)
+        self.critic_opt.zero_grad_views()  # each loss reaches all its network's parameters: backward adds
+        # straight into the optimiser's flat gradient (optim.FlatAdam)
         critic_loss.sum().backward()
         gn_c = self.critic_opt.clip_group(0, tc.max_grad_norm)
         self.critic_opt.step()
@@ -102,13 +103,13 @@ class MASAC(OffPolicyLearner):
         q_pi = self.critic(state, joint_action(a_pi, alive)).min(1).values  # (S, B)
         self.critic.requires_grad_(True)
         actor_loss = ((alpha[:, None] * logp * alive).sum(-1) - q_pi).mean(1)  # (S,)
-        self.actor_opt.zero_grad(set_to_none=True)
+        self.actor_opt.zero_grad_views()
         actor_loss.sum().backward()
         gn_a = self.actor_opt.clip_group(0, tc.max_grad_norm)
         self.actor_opt.step()
 
         a_loss = alpha_loss(self.log_alpha, logp, alive, tc.target_entropy)
-        self.alpha_opt.zero_grad(set_to_none=True)
+        self.alpha_opt.zero_grad_views()
         a_loss.sum().backward()
         self.alpha_opt.step()
 

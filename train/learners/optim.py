@@ -46,6 +46,7 @@ class _FlatGroup:
         self.exp_avg = torch.zeros(total, dtype=params[0].dtype)
         self.exp_avg_sq = torch.zeros(total, dtype=params[0].dtype)
         self.steps = torch.zeros(len(params), dtype=torch.float32)  # torch's per-parameter step counts
+        self.has_state = False  # the optimiser's state of every parameter is its views of these buffers
         # (P,) members of every parameter (its leading dim) when they agree: per-member clipping
         members = {p.shape[0] if p.dim() else 0 for p in params}
         self.members = members.pop() if len(members) == 1 else 0
@@ -116,6 +117,20 @@ class FlatAdam(torch.optim.Adam):
             for p in group["params"]:
                 p.grad = None
 
+    def zero_grad_views(self) -> None:
+        """Zero every group's flat gradient and make each p.grad its view, so that backward accumulates
+        into the buffer (no copy in `step`). Only for losses that reach every parameter: one that gets no
+        gradient then steps on zeros, where torch's step would skip it. (Backward's 0 + g is g, but for
+        -0.0, which turns +0.0: the same Adam step and the same norms, bit for bit.)"""
+        for flat, group in zip(self._flat, self.param_groups):
+            if flat is None:
+                for p in group["params"]:
+                    p.grad = None
+                continue
+            flat.grad.zero_()
+            for p, view in zip(flat.params, flat.grad_views):
+                p.grad = view
+
     def clip_group(self, index: int, max_norm: float) -> torch.Tensor:
         """`clip_grad_norm_per_member` of group `index`'s parameters: (P,) norms before clipping."""
         flat = self._flat[index]
@@ -137,17 +152,22 @@ class FlatAdam(torch.optim.Adam):
             self.step_group(index)
         return None
 
-    @torch.no_grad()
     def step_group(self, index: int) -> None:
         """One Adam step of param_groups[index]: torch's foreach ops, in its order, on the flat buffers."""
         flat = self._flat[index]
-        group = self.param_groups[index]
         if flat is None or not flat.gather_grads() or not self._lean(index):
             self._torch_step(index)
             return
-        for k, p in enumerate(flat.params):
-            if self.state[p].get("exp_avg") is None:  # first step: torch's lazy zeros, as views
-                self.state[p] = flat.state_for(k)
+        with torch.no_grad():
+            self._flat_step(index)
+
+    def _flat_step(self, index: int) -> None:
+        flat, group = self._flat[index], self.param_groups[index]
+        if not flat.has_state:  # first step: torch's lazy zeros, as views of the buffers
+            for k, p in enumerate(flat.params):
+                if self.state[p].get("exp_avg") is None:
+                    self.state[p] = flat.state_for(k)
+            flat.has_state = True
         beta1, beta2 = group["betas"]
         lr, eps = group["lr"], group["eps"]
         flat.steps.add_(torch.tensor(1.0), alpha=1.0)
@@ -190,6 +210,7 @@ class FlatAdam(torch.optim.Adam):
             for k, p in enumerate(flat.params):
                 if p.grad is not None and self.state[p].get("exp_avg") is None:
                     self.state[p] = flat.state_for(k)  # state in the buffers, so the lean path can follow
+            flat.has_state = all(self.state[p].get("exp_avg") is not None for p in flat.params)
         others = self.param_groups[:index] + self.param_groups[index + 1:]
         saved = [[p.grad for p in g["params"]] for g in others]
         for g in others:
@@ -216,3 +237,4 @@ class FlatAdam(torch.optim.Adam):
                 views["exp_avg"].copy_(loaded["exp_avg"])
                 views["exp_avg_sq"].copy_(loaded["exp_avg_sq"])
                 self.state[p] = {**loaded, **views}
+            flat.has_state = all(self.state.get(p) for p in flat.params)
