@@ -10,8 +10,8 @@ checks it), so both do the same work, and they see the same machine moment by mo
     python docs/examples/optim_ab.py masac 2                       # two intra-op threads
 
 prints the median time of 40 iterations (and of their updates, for MAPPO) each way, their ratio
-(torch / flat: above 1 means FlatAdam is faster), and whether the two learners' parameters are
-still identical at the end.
+(torch / flat: above 1 means FlatAdam is faster), whether the two learners' parameters are still
+identical at the end, and then one clip + step of each optimiser timed in isolation, both ways.
 """
 import statistics
 import sys
@@ -88,3 +88,24 @@ for label, k in (("iteration", 0),) + ((("update", 1),) if not offpolicy else ()
 same = all(torch.equal(p, q) for p, q in zip(learners["flat"].state_dict()["actor"].values(),
                                              old.state_dict()["actor"].values()))
 print("actor parameters identical after training:", same)
+
+
+def step_us(opt, n: int = 200) -> float:
+    """Median µs of one clip + step of every group, in isolation, on the gradients the last update left
+    (a huge max_norm: the clip measures the norms and scales by 1)."""
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        for index in range(len(opt.param_groups)):
+            opt.clip_group(index, 1e30)
+        opt.step()
+        times.append(time.perf_counter() - t0)
+    return 1e6 * statistics.median(times)
+
+
+for name in ("opt", "actor_opt", "critic_opt"):
+    if hasattr(old, name):
+        flat_opt, torch_opt = getattr(learners["flat"], name), getattr(old, name)
+        tensors = sum(len(g["params"]) for g in torch_opt.param_groups)
+        print(f"{name}: clip + step of {tensors} tensors in isolation: FlatAdam {step_us(flat_opt):.0f} µs, "
+              f"torch Adam {step_us(torch_opt):.0f} µs")

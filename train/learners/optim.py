@@ -3,7 +3,8 @@
 The learners step small population networks, so most of an optimiser step is per-tensor
 overhead: torch's foreach ops loop over the tensors on the CPU (a dispatch, a scalar wrapped
 into a tensor, an output allocated for each), and torch.optim.Adam adds its bookkeeping
-(checks, grouping by device and dtype, two `.item()` per parameter). `FlatAdam` moves each
+(checks, grouping by device and dtype, two `.item()` per parameter; docs/training.md, "Less
+Python around the arithmetic", `docs/examples/optim_ab.py` times both). `FlatAdam` moves each
 group's parameters into one contiguous buffer (every parameter becomes a view of it, in group
 order, so the modules do not notice), keeps the gradients and both moment estimates in buffers
 of the same layout, and runs each of Adam's elementwise ops once per group. Adam is elementwise,
@@ -18,7 +19,6 @@ group's buffers), so checkpoints load either way.
 """
 
 from __future__ import annotations
-
 
 import torch
 
@@ -102,11 +102,12 @@ class FlatAdam(torch.optim.Adam):
                 and not torch.is_tensor(group["lr"]) and not any(torch.is_tensor(b) for b in group["betas"]))
 
     def grad_views(self, index: int) -> list[torch.Tensor]:
-        """Group `index`'s gradient slices, each shaped as its parameter: write gradients here (and
-        set them as p.grad) to skip the copy that `step` would make."""
+        """Where to write group `index`'s gradients (then set them as p.grad): its slices of the flat
+        gradient, each shaped as its parameter, so `step` copies nothing; new tensors for a group
+        that is not flat."""
         flat = self._flat[index]
         if flat is None:
-            raise ValueError(f"parameter group {index} is not flat (mixed dtypes or devices)")
+            return [torch.empty_like(p) for p in self.param_groups[index]["params"]]
         return flat.grad_views
 
     def zero_grad(self, set_to_none: bool = True) -> None:
