@@ -29,6 +29,13 @@ def _grads(gen, shapes):
     return [torch.randn(s, generator=gen) * 10.0 ** -torch.randint(0, 9, (1,), generator=gen).item() for s in shapes]
 
 
+def _give(pairs, skip=lambda k: False):
+    """Fresh gradients for both optimisers' parameters: pairs of (parameters, gradients)."""
+    for ps, gs in pairs:
+        for k, (p, g) in enumerate(zip(ps, gs)):
+            p.grad = None if skip(k) else g.clone()
+
+
 def _assert_same(xs, ys):
     for x, y in zip(xs, ys, strict=True):
         assert torch.equal(x, y), (x - y).abs().max()
@@ -39,11 +46,7 @@ def test_steps_and_clip_match_torch_adam_bit_for_bit():
     gen = torch.Generator().manual_seed(2)
     for it in range(200):
         ga, gc = _grads(gen, ACTOR), _grads(gen, CRITIC)
-        ref.zero_grad()
-        flat.zero_grad()
-        for ps, gs in ((a, ga), (c, gc), (fa, ga), (fc, gc)):
-            for p, g in zip(ps, gs):
-                p.grad = g.clone()
+        _give(((a, ga), (c, gc), (fa, ga), (fc, gc)))
         _assert_same([clip_grad_norm_per_member(a, 0.5), clip_grad_norm_per_member(c, 0.5)],
                      [flat.clip_group(0, 0.5), flat.clip_group(1, 0.5)])
         _assert_same([p.grad for p in a + c], [p.grad for p in fa + fc])
@@ -76,12 +79,8 @@ def test_a_parameter_without_gradient_is_skipped_as_torch_skips_it():
     gen = torch.Generator().manual_seed(3)
     for it in range(6):
         ga, gc = _grads(gen, ACTOR), _grads(gen, CRITIC)
-        ref.zero_grad()
-        flat.zero_grad()
-        for ps, gs in ((a, ga), (c, gc), (fa, ga), (fc, gc)):
-            for k, (p, g) in enumerate(zip(ps, gs)):
-                if not (it % 2 and k == 0):  # every other step the first parameter gets no gradient
-                    p.grad = g.clone()
+        # every other step the first parameter of each network gets no gradient
+        _give(((a, ga), (c, gc), (fa, ga), (fc, gc)), skip=lambda k: it % 2 and k == 0)
         ref.step()
         flat.step()
         _assert_same(a + c, fa + fc)

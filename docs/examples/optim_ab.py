@@ -21,9 +21,9 @@ import torch
 
 from tirelay import RelayConfig
 from tirelay.train.algos import make_learner
-from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
 from tirelay.train.networks.nets import clip_grad_norm_per_member
-from tirelay.train.runner import thread_plan
+
+from ab_setup import ab_config  # beside this script (docs/examples)
 
 
 class TorchAdam(torch.optim.Adam):
@@ -45,13 +45,7 @@ def as_torch_adam(opt: torch.optim.Optimizer) -> TorchAdam:
     return TorchAdam(groups, eps=opt.defaults["eps"], foreach=True)
 
 
-algo, threads = sys.argv[1], int(sys.argv[2])
-fields = {key: int(value) for key, value in (arg.split("=") for arg in sys.argv[3:])}
-offpolicy = algo in OFFPOLICY_ALGOS
-if offpolicy:
-    fields.setdefault("warmup_steps", 256)  # learning from the first iteration on
-tc = TrainConfig.from_dict({"algo": algo, "seeds": 1, "threads": threads, **fields})
-_, lanes = thread_plan(tc)
+algo, threads, tc, lanes, offpolicy = ab_config(sys.argv[1:])
 learners = {"flat": make_learner(RelayConfig(), tc, lanes=lanes), "torch": make_learner(RelayConfig(), tc, lanes=lanes)}
 old = learners["torch"]
 for name in ("opt", "actor_opt", "critic_opt", "alpha_opt"):

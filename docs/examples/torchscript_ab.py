@@ -21,17 +21,11 @@ import time
 
 from tirelay import RelayConfig
 from tirelay.train.algos import make_learner
-from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
 from tirelay.train.networks.scripted import lanes_calls, python_only
-from tirelay.train.runner import thread_plan
 
-algo, threads = sys.argv[1], int(sys.argv[2])
-fields = {key: int(value) for key, value in (arg.split("=") for arg in sys.argv[3:])}
-offpolicy = algo in OFFPOLICY_ALGOS
-if offpolicy:
-    fields.setdefault("warmup_steps", 256)  # learning from the first iteration on
-tc = TrainConfig.from_dict({"algo": algo, "seeds": 1, "threads": threads, **fields})
-_, lanes = thread_plan(tc)
+from ab_setup import ab_config  # beside this script (docs/examples)
+
+algo, threads, tc, lanes, offpolicy = ab_config(sys.argv[1:])
 learner = make_learner(RelayConfig(), tc, lanes=lanes)
 forced = offpolicy or lanes == 1  # where the learner would not run TorchScript by itself
 
