@@ -88,6 +88,8 @@ class FlatAdam(torch.optim.Adam):
 
     def _flatten(self, group: dict) -> _FlatGroup | None:
         params = group["params"]
+        if not params:
+            return None
         p0 = params[0]
         if any(p.dtype != p0.dtype or p.device != p0.device or p.is_complex() or p.device.type != "cpu"
                for p in params):
