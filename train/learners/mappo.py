@@ -335,8 +335,9 @@ class MAPPO(PopulationLearner):
                                   torch.tensor_split(perm_a, tc.minibatches, dim=1)):
                 self.opt.zero_grad(set_to_none=True)
                 diag = self._minibatch_grads(b, mb_a, mb_c)
-                diag["actor_grad_norm"] = self.opt.clip_group(0, tc.max_grad_norm)  # per member, as
-                diag["critic_grad_norm"] = self.opt.clip_group(1, tc.max_grad_norm)  # nets.clip_grad_norm_per_member
+                # per member, as nets.clip_grad_norm_per_member, on the flat gradients
+                diag["actor_grad_norm"] = self.opt.clip_group(0, tc.max_grad_norm)
+                diag["critic_grad_norm"] = self.opt.clip_group(1, tc.max_grad_norm)
                 self.opt.step()
                 for k, v in diag.items():
                     sums[k] = sums[k] + v if k in sums else v.clone()

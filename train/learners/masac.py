@@ -92,8 +92,8 @@ class MASAC(OffPolicyLearner):
 
         q = self.critic(state, joint_action(batch["action"], alive))  # (S, 2, B)
         critic_loss = 0.5 * ((q - y[:, None]) ** 2).mean(2).sum(1)  # (S,)
-        self.critic_opt.zero_grad_views()  # each loss reaches all its network's parameters: backward adds
-        # straight into the optimiser's flat gradient (optim.FlatAdam)
+        # each loss reaches all of its network's parameters: backward adds straight into FlatAdam's buffer
+        self.critic_opt.zero_grad_views()
         critic_loss.sum().backward()
         gn_c = self.critic_opt.clip_group(0, tc.max_grad_norm)
         self.critic_opt.step()

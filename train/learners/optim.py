@@ -12,7 +12,8 @@ so the parameters and the state are the same bits as torch's (tests/test_train_o
 `clip_group` is `nets.clip_grad_norm_per_member` on the flat gradient: the same per-parameter
 sums of squares in the same order, one op for the squares and one for the scaling.
 
-Anything off that path runs torch's own step: a parameter without a gradient, amsgrad, weight
+Anything off that path runs torch's own step: a parameter without a gradient (and every step
+after one, as the parameters' step counts then differ), amsgrad, weight
 decay, maximize, fused or capturable, a tensor lr or betas, parameters of other dtypes or
 devices. The state dict is torch.optim.Adam's (a parameter's state tensors are views of the
 group's buffers), so checkpoints load either way.
@@ -45,8 +46,10 @@ class _FlatGroup:
         self.grad_views = self.views(self.grad)
         self.exp_avg = torch.zeros(total, dtype=params[0].dtype)
         self.exp_avg_sq = torch.zeros(total, dtype=params[0].dtype)
+        self._moment_views = list(zip(self.views(self.exp_avg), self.views(self.exp_avg_sq)))
         self.steps = torch.zeros(len(params), dtype=torch.float32)  # torch's per-parameter step counts
         self.has_state = False  # the optimiser's state of every parameter is its views of these buffers
+        self.uneven = False  # some parameters were stepped more often than others (a step skipped some)
         # (P,) members of every parameter (its leading dim) when they agree: per-member clipping
         members = {p.shape[0] if p.dim() else 0 for p in params}
         self.members = members.pop() if len(members) == 1 else 0
@@ -60,8 +63,8 @@ class _FlatGroup:
 
     def state_for(self, k: int) -> dict:
         """Parameter k's Adam state as torch keeps it, as views of the buffers."""
-        return {"step": self.steps[k], "exp_avg": self.views(self.exp_avg)[k],
-                "exp_avg_sq": self.views(self.exp_avg_sq)[k]}
+        exp_avg, exp_avg_sq = self._moment_views[k]
+        return {"step": self.steps[k], "exp_avg": exp_avg, "exp_avg_sq": exp_avg_sq}
 
     def gather_grads(self) -> bool:
         """Every parameter's gradient into the flat buffer (p.grad then is its view); False if some
@@ -147,24 +150,21 @@ class FlatAdam(torch.optim.Adam):
         flat.grad.mul_(scale.index_select(0, flat.member_of))
         return norm
 
-    @torch.no_grad()
     def step(self, closure=None):
         if closure is not None:  # torch's semantics for a closure
             return super().step(closure)
-        for index in range(len(self.param_groups)):
-            self.step_group(index)
+        for index, flat in enumerate(self._flat):
+            # torch's own step where the flat one does not apply; parameters stepped different numbers
+            # of times (after a step that skipped some) need per-parameter bias corrections: torch's too
+            if flat is None or flat.uneven or not flat.gather_grads() or not self._lean(index):
+                self._torch_step(index)
+            else:
+                with torch.no_grad():
+                    self._flat_step(index)
         return None
 
-    def step_group(self, index: int) -> None:
-        """One Adam step of param_groups[index]: torch's foreach ops, in its order, on the flat buffers."""
-        flat = self._flat[index]
-        if flat is None or not flat.gather_grads() or not self._lean(index):
-            self._torch_step(index)
-            return
-        with torch.no_grad():
-            self._flat_step(index)
-
     def _flat_step(self, index: int) -> None:
+        """One Adam step of group `index`: torch's foreach ops, in its order, each on the whole buffer."""
         flat, group = self._flat[index], self.param_groups[index]
         if not flat.has_state:  # first step: torch's lazy zeros, as views of the buffers
             for k, p in enumerate(flat.params):
@@ -174,11 +174,7 @@ class FlatAdam(torch.optim.Adam):
         beta1, beta2 = group["betas"]
         lr, eps = group["lr"], group["eps"]
         flat.steps.add_(torch.tensor(1.0), alpha=1.0)
-        counts = flat.steps.tolist()  # the float32 counts, as torch's .item() reads them
-        if len(set(counts)) > 1:  # parameters stepped different numbers of times: per-tensor scalars
-            self._views_step(index, counts)
-            return
-        n = counts[0]
+        n = flat.steps[0].item()  # the float32 count, as torch's .item() reads it
         step_size = (lr / (1 - beta1 ** n)) * -1
         bias_correction2_sqrt = (1 - beta2 ** n) ** 0.5
         g = flat.grad
@@ -189,22 +185,6 @@ class FlatAdam(torch.optim.Adam):
         denom.div_(bias_correction2_sqrt)
         denom.add_(eps)
         flat.data.addcdiv_(flat.exp_avg, denom, value=step_size)
-
-    def _views_step(self, index: int, counts: list[float]) -> None:
-        """The step with each parameter's own count (its step already advanced), on the views."""
-        flat, group = self._flat[index], self.param_groups[index]
-        beta1, beta2 = group["betas"]
-        lr, eps = group["lr"], group["eps"]
-        params, grads = flat.params, flat.grad_views
-        exp_avgs, exp_avg_sqs = flat.views(flat.exp_avg), flat.views(flat.exp_avg_sq)
-        torch._foreach_lerp_(exp_avgs, grads, 1 - beta1)
-        torch._foreach_mul_(exp_avg_sqs, beta2)
-        torch._foreach_addcmul_(exp_avg_sqs, grads, grads, 1 - beta2)
-        step_size = [(lr / (1 - beta1 ** n)) * -1 for n in counts]
-        denom = torch._foreach_sqrt(exp_avg_sqs)
-        torch._foreach_div_(denom, [(1 - beta2 ** n) ** 0.5 for n in counts])
-        torch._foreach_add_(denom, eps)
-        torch._foreach_addcdiv_(params, exp_avgs, denom, step_size)
 
     def _torch_step(self, index: int) -> None:
         """torch's own step for one group (the other groups' gradients hidden from it)."""
@@ -225,6 +205,8 @@ class FlatAdam(torch.optim.Adam):
             for g, grads in zip(others, saved):
                 for p, grad in zip(g["params"], grads):
                     p.grad = grad
+        if flat is not None:
+            flat.uneven = len(set(flat.steps.tolist())) > 1
 
     def load_state_dict(self, state_dict: dict) -> None:
         super().load_state_dict(state_dict)
@@ -241,3 +223,4 @@ class FlatAdam(torch.optim.Adam):
                 views["exp_avg_sq"].copy_(loaded["exp_avg_sq"])
                 self.state[p] = {**loaded, **views}
             flat.has_state = all(self.state.get(p) for p in flat.params)
+            flat.uneven = len(set(flat.steps.tolist())) > 1
