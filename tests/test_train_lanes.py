@@ -72,7 +72,7 @@ def test_threads_pick_lanes_for_mappo_and_intra_op_threads_for_the_off_policy_le
         assert runner.set_threads(1, lanes=True) == 1 and torch.get_num_threads() == 1
     finally:
         torch.set_num_threads(before)
-    assert make_learner(ENV, TrainConfig(**BASE), lanes=2).lanes == 2
+    assert make_learner(ENV, TrainConfig(**BASE), lanes=2, processes=False).lanes == 2
     with pytest.raises(ValueError, match="lanes must be >= 1"):
         MAPPO(ENV, TrainConfig(**BASE), lanes=0)
 

@@ -22,6 +22,15 @@ _INFO_REGIONS = (*TERM_NAMES, "coverage", "connectivity", "energy_mah", "altitud
                  *FINAL_KEYS)
 
 
+def region_view(layout: Layout, bufs: dict[str, torch.Tensor], name: str) -> torch.Tensor:
+    """Region `name` of the flat buffers `bufs` laid out by `layout`: a (W, ...) view (bool for the
+    byte buffer)."""
+    buf, off, shape = layout.regions[name]
+    n = layout.num_worlds * (int(np.prod(shape)) if shape else 1)
+    t = bufs[buf][off:off + n].view(layout.num_worlds, *shape)
+    return t.view(torch.bool) if buf == "b" else t
+
+
 def check_action_shape(actions: torch.Tensor, num_worlds: int, n_uavs: int, act_dim: int = 3) -> None:
     want = (num_worlds, n_uavs, act_dim)
     if not isinstance(actions, torch.Tensor):
@@ -52,7 +61,13 @@ class RelayEnv:
     """
 
     def __init__(self, config: RelayConfig | None = None, num_worlds: int = 1, seed: int | list[int] = 0,
-                 arch: str = "cpu") -> None:
+                 arch: str = "cpu", first_world: int = 0) -> None:
+        """`first_world` > 0 makes this env worlds first_world .. first_world + W/S - 1 of each of
+        the S replicas of a larger batch (`tirelay.rng.world_seeds`): the same trajectories as those
+        worlds there, so a batch can be stepped in slices (MAPPO's lane processes)."""
+        if not isinstance(first_world, (int, np.integer)) or first_world < 0:
+            raise ValueError(f"first_world must be an integer >= 0, got {first_world!r}")
+        self.first_world = int(first_world)
         self.config = config = config if config is not None else RelayConfig()
         if not isinstance(config, RelayConfig):
             raise TypeError(f"config must be a RelayConfig, got {type(config).__name__}")
@@ -88,10 +103,12 @@ class RelayEnv:
         self.reset(seed=seed)
 
     def _view(self, name: str) -> torch.Tensor:
-        buf, off, shape = self.layout.regions[name]
-        n = self.num_worlds * (int(np.prod(shape)) if shape else 1)
-        t = self._buf[buf][off:off + n].view(self.num_worlds, *shape)
-        return t.view(torch.bool) if buf == "b" else t
+        return region_view(self.layout, self._buf, name)
+
+    def world_regions(self) -> dict[str, torch.Tensor]:
+        """Every per-world region of the simulator's buffers, (W, ...) views by name: what
+        `state_dict` holds, world by world (to move worlds between envs of different sizes)."""
+        return dict(self._views)
 
     # ------------------------------------------------------------------ API
     def reset(self, seed: int | list[int] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -99,7 +116,7 @@ class RelayEnv:
         A list of S seeds makes S independent replicas (`tirelay.rng.world_seeds`).
         Returns (obs (W, N, obs_dim), state (W, state_dim)), reused buffers."""
         if seed is not None:
-            seeds, ids = world_seeds(seed, self.num_worlds)
+            seeds, ids = world_seeds(seed, self.num_worlds, self.first_world)
             self.seed = seed
             self._views["seed"].copy_(torch.from_numpy(seeds.view(np.int32)))
             self._views["world_id"].copy_(torch.from_numpy(ids))

@@ -62,19 +62,23 @@ AS241_F = (1.0, 5.99832206555887937690e-1, 1.36929880922735805310e-1, 1.48753612
            2.04426310338993978564e-15)
 
 
-def world_seeds(seed, num_worlds: int) -> tuple[np.ndarray, np.ndarray]:
+def world_seeds(seed, num_worlds: int, first_world: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Per-world (seed, world id) for `seed` = an int, or a sequence of S replica seeds.
 
     With S seeds the batch is split into S equal consecutive blocks; block s is seeded
     with seed[s] and numbers its worlds 0..W/S-1, so it reproduces a batch of W/S worlds
     made with that one seed (a population of independent replicas in one env).
+    `first_world` shifts the numbers to first_world..first_world+W/S-1: worlds
+    first_world.. of each replica of a larger batch (a slice of it stepped elsewhere).
     """
     seeds = [int(seed)] if isinstance(seed, (int, np.integer)) else [int(s) for s in seed]
     if not seeds or num_worlds % len(seeds):
         raise ValueError(f"{num_worlds} worlds cannot be split evenly among {len(seeds)} replica seeds")
     per = num_worlds // len(seeds)
     s = np.repeat(np.array([x & 0xFFFFFFFF for x in seeds], dtype=np.uint32), per)
-    ids = np.tile(np.arange(per, dtype=np.int32), len(seeds))
+    if first_world < 0:
+        raise ValueError(f"first_world must be >= 0, got {first_world}")
+    ids = np.tile(np.arange(first_world, first_world + per, dtype=np.int32), len(seeds))
     return s, ids
 
 

@@ -7,14 +7,17 @@ checkpoints, evaluation and the benchmark treat them alike.
 
 from __future__ import annotations
 
+import os
+
 from tirelay.config import RelayConfig
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
 from tirelay.train.networks.nets import copy_members
 
 
-def make_learner(env_config: RelayConfig, tc: TrainConfig, lanes: int = 1):
-    """The learner of `tc.algo`: `MAPPO` (mixgreedy, mappo; its update on `lanes` threads), `MADDPG`
-    or `MASAC`."""
+def make_learner(env_config: RelayConfig, tc: TrainConfig, lanes: int = 1, processes: bool | None = None):
+    """The learner of `tc.algo`: `MAPPO` (mixgreedy, mappo; its update in `lanes` lanes, in processes
+    or threads as `processes` says, by default as `tc.lanes_in` does), `MADDPG` or `MASAC`. A learner
+    with lane processes stops them at `close()` (or when it is collected, or the program ends)."""
     if tc.algo == "maddpg":
         from tirelay.train.learners.maddpg import MADDPG
 
@@ -23,9 +26,11 @@ def make_learner(env_config: RelayConfig, tc: TrainConfig, lanes: int = 1):
         from tirelay.train.learners.masac import MASAC
 
         return MASAC(env_config, tc)
-    from tirelay.train.learners.mappo import MAPPO
+    from tirelay.train.learners.mappo import LANE_MIN_WORLDS, MAPPO
 
-    return MAPPO(env_config, tc, lanes=lanes)
+    if processes is None:  # lane processes where each has worlds enough for the same bits as threads
+        processes = tc.lanes_in == "processes" and tc.worlds >= LANE_MIN_WORLDS * lanes and os.name == "posix"
+    return MAPPO(env_config, tc, lanes=lanes, processes=processes and lanes > 1)
 
 
 def offpolicy_actor(seeds: int, env_config: RelayConfig, tc: TrainConfig):

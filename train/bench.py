@@ -38,32 +38,37 @@ def bench_train(env_cfg: RelayConfig, algo: str, seeds: int, preset: str, iterat
     tc = TrainConfig.from_dict(fields)
     _, lanes = thread_plan(tc)  # process-wide; 1 is far faster on a machine shared with other jobs
     learner = make_learner(env_cfg, tc, lanes=lanes)
-    for _ in range(warmup):
-        learner.iterate()
-    before = dict(learner.timings)
-    cpu0 = time.process_time()  # CPU time of this process: less sensitive to other jobs than wall time
-    t0 = time.perf_counter()
-    per_iteration: list[float] = []
-    while len(per_iteration) < iterations or time.perf_counter() - t0 < seconds:
-        t1 = time.perf_counter()
-        learner.iterate()
-        per_iteration.append(time.perf_counter() - t1)
-    wall = time.perf_counter() - t0
-    cpu = time.process_time() - cpu0
-    median = sorted(per_iteration)[len(per_iteration) // 2]
-    split = {k: learner.timings[k] - before[k] for k in before}
-    iterations = len(per_iteration)
-    effi = None
-    if roofline and algo not in OFFPOLICY_ALGOS:  # the account is of a rollout and a PPO update
-        from tirelay.train.efficiency import efficiency
+    try:
+        for _ in range(warmup):
+            learner.iterate()
+        before = dict(learner.timings)
+        # CPU time of this process and its lane processes: less sensitive to other jobs than wall time
+        cpu0 = time.process_time() + learner.worker_cpu_seconds()
+        t0 = time.perf_counter()
+        per_iteration: list[float] = []
+        while len(per_iteration) < iterations or time.perf_counter() - t0 < seconds:
+            t1 = time.perf_counter()
+            learner.iterate()
+            per_iteration.append(time.perf_counter() - t1)
+        wall = time.perf_counter() - t0
+        cpu = time.process_time() + learner.worker_cpu_seconds() - cpu0
+        median = sorted(per_iteration)[len(per_iteration) // 2]
+        split = {k: learner.timings[k] - before[k] for k in before}
+        iterations = len(per_iteration)
+        effi = None
+        if roofline and algo not in OFFPOLICY_ALGOS:  # the account is of a rollout and a PPO update
+            from tirelay.train.efficiency import efficiency
 
-        effi = efficiency(learner, split["update"] / iterations, split["policy"] / iterations)
+            effi = efficiency(learner, split["update"] / iterations, split["policy"] / iterations)
+    finally:
+        learner.close()
     steps = iterations * tc.iteration_steps * seeds
     return {"algo": algo, "preset": preset, "seeds": seeds, "worlds_per_replica": tc.worlds,
             "rollout_steps": tc.rollout_steps, "epochs": tc.epochs, "minibatches": tc.minibatches,
             "hidden": tc.hidden, "share_policy": tc.share_policy, "iterations": iterations,
             "batch_size": tc.batch_size, "updates_per_step": tc.updates_per_step,
             "torch_threads": torch.get_num_threads(), "update_lanes": getattr(learner, "lanes", 1),
+            "lane_processes": getattr(learner, "processes", False),
             "world_steps": steps, "wall_s": wall, "cpu_s": cpu, "world_steps_per_s": steps / wall,
             "world_steps_per_cpu_s": steps / cpu,
             "per_replica_world_steps_per_s": steps / wall / seeds,
@@ -93,7 +98,8 @@ def format_bench(results: list[dict]) -> str:
                              "Mix-Greedy MAPPO only: a rollout and a PPO update)")
             continue
         lanes = r.get("update_lanes", 1)
-        how = f"in {lanes} lanes (one torch thread each) " if lanes > 1 else ""
+        kind = "processes" if r.get("lane_processes") else "lanes"
+        how = f"in {lanes} {kind} (one torch thread each) " if lanes > 1 else ""
         line = (f"seeds={r['seeds']}: update {how}{e['update_gflop']:.2f} GFLOP per iteration at "
                 f"{e['update_gflops_achieved']:.1f} GFLOP/s, rollout policy {e['rollout_gflop']:.2f} GFLOP at "
                 f"{e['rollout_policy_gflops_achieved']:.1f} GFLOP/s")

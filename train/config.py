@@ -20,6 +20,7 @@ OFFPOLICY_ALGOS = ("masac", "maddpg")  # replay-buffer baselines (train/learners
 ALGOS = ("mixgreedy", "mappo", *OFFPOLICY_ALGOS)
 EPS_CORRECTIONS = ("none", "mixture", "drop")
 ACTIVATIONS = ("tanh", "relu")
+LANES_IN = ("processes", "threads")
 FEATURES = ("raw", "rich")  # tirelay.train.networks.features
 ENCODERS = ("mlp", "set")
 PRETRAINS = ("none", "heuristic")  # tirelay.train.learners.pretrain  # tirelay.train.networks.nets, tirelay.train.networks.setnets
@@ -200,9 +201,14 @@ class TrainConfig:
     """Threads for training (0 = torch's default intra-op threads, one per core; -1 = auto: 2 when
     the machine is otherwise idle, else 1). MAPPO and Mix-Greedy MAPPO with 2+ split each minibatch's
     gradient over that many update lanes of one torch thread each (the same loss summed in another
-    order); MASAC and MADDPG use them as torch intra-op threads. 1 by default: bit-reproducible, and
+    order), by default lane processes that also share the rollout's worlds (lanes_in); MASAC and
+    MADDPG use them as torch intra-op threads. 1 by default: bit-reproducible, and
     with more, threads compete with the simulator's and other jobs (torch's intra-op threads were
     5.6-8.7x slower on a shared 2-core machine, docs/training.md)."""
+    lanes_in: str = "processes"
+    """Where MAPPO's update lanes (threads >= 2) run: "processes" (each lane a process of one torch
+    thread that also steps its share of the worlds in the rollout) or "threads" (threads of this
+    process, the rollout on one of them). The same bits either way."""
 
     def __post_init__(self) -> None:
         eps = self.eps if self.eps is not None else (PAPER_EPS if self.algo == "mixgreedy" else 0.0)
@@ -297,6 +303,7 @@ class TrainConfig:
         need(self.seed >= 0, f"seed must be >= 0, got {self.seed}")
         need(self.eval_every >= 0, f"eval_every must be >= 0 (0 = off), got {self.eval_every}")
         need(self.eval_worlds >= 1, f"eval_worlds must be >= 1, got {self.eval_worlds}")
+        need(self.lanes_in in LANES_IN, f"lanes_in must be one of {LANES_IN}, got {self.lanes_in!r}")
         need(self.threads >= -1, f"threads must be >= -1 (0 = torch's default, -1 = auto), got {self.threads}")
         need(self.rollout_steps * self.worlds >= self.minibatches,
              f"minibatches={self.minibatches} exceeds the {self.rollout_steps * self.worlds} world-steps "

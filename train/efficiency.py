@@ -77,7 +77,8 @@ def gemm_rate(P: int, B: int, i: int, o: int, threads: int, seconds: float = 0.2
 def efficiency(learner, update_s: float, policy_s: float) -> dict:
     """FLOPs of one rollout and one update of `learner` (it runs them), the achieved GFLOP/s
     given the measured seconds per iteration, and the roofline on 1 and 2 threads."""
-    rollout = count_flops(learner.collect)
+    # with lane processes this process steps only its share of the worlds, the same matmuls per world
+    rollout = count_flops(learner.collect) / getattr(learner, "own_world_share", 1.0)
     update = update_flops(learner)
     out = {"rollout_gflop": rollout / 1e9, "update_gflop": update / 1e9,
            "update_gflops_achieved": update / 1e9 / update_s if update_s > 0 else float("nan"),

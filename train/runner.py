@@ -31,7 +31,7 @@ from tirelay.train.learners.population import PopulationLearner
 from tirelay.train.logger import MetricsLog, plot_learning_curve
 
 # TrainConfig fields that a resumed run may change (the rest define the run).
-RESUMABLE_CHANGES = ("steps", "checkpoint_every", "tensorboard", "threads", "eval_every", "eval_worlds")
+RESUMABLE_CHANGES = ("steps", "checkpoint_every", "tensorboard", "threads", "lanes_in", "eval_every", "eval_worlds")
 
 
 # `threads = -1` (auto) takes 2 torch threads only when the 1-minute load average, this
@@ -205,11 +205,15 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
             save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
         png = plot_learning_curve(run_dir, title=f"{tc.algo} ({tc.seeds} seed{'s' if tc.seeds > 1 else ''})")
         log.image("learning_curve", png, learner.env_steps)
+    except BaseException:
+        learner.close()  # lane processes, if any
+        raise
     finally:
         bar.close()
         log.close()
     signum = interrupts.requested()
     if signum is not None:
+        learner.close()
         where = (f"at iteration {learner.iteration} ({learner.env_steps:,} world-steps)"
                  if learner.env_steps < tc.steps else "after the last iteration (the run is complete)")
         raise interrupts.Interrupted(signum, f"interrupted {where}; checkpoint, metrics.csv and learning curve "

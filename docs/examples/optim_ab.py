@@ -46,7 +46,8 @@ def as_torch_adam(opt: torch.optim.Optimizer) -> TorchAdam:
 
 
 algo, threads, tc, lanes, offpolicy = ab_config(sys.argv[1:])
-learners = {"flat": make_learner(RelayConfig(), tc, lanes=lanes), "torch": make_learner(RelayConfig(), tc, lanes=lanes)}
+learners = {"flat": make_learner(RelayConfig(), tc, lanes=lanes, processes=False),
+            "torch": make_learner(RelayConfig(), tc, lanes=lanes, processes=False)}  # thread lanes, as measured
 old = learners["torch"]
 for name in ("opt", "actor_opt", "critic_opt", "alpha_opt"):
     if hasattr(old, name):

@@ -26,7 +26,7 @@ from tirelay.train.networks.scripted import lanes_calls, python_only
 from ab_setup import ab_config  # beside this script (docs/examples)
 
 algo, threads, tc, lanes, offpolicy = ab_config(sys.argv[1:])
-learner = make_learner(RelayConfig(), tc, lanes=lanes)
+learner = make_learner(RelayConfig(), tc, lanes=lanes, processes=False)  # TorchScript is for thread lanes
 forced = offpolicy or lanes == 1  # where the learner would not run TorchScript by itself
 
 

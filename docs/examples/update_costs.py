@@ -41,7 +41,7 @@ def ms(fn, n: int = 20) -> float:
 
 
 tc = TrainConfig.from_dict({"algo": "mappo", "seeds": 1})
-learners = {lanes: make_learner(RelayConfig(), tc, lanes=lanes) for lanes in (1, 2)}
+learners = {lanes: make_learner(RelayConfig(), tc, lanes=lanes, processes=False) for lanes in (1, 2)}  # thread lanes
 for learner in learners.values():
     learner.iterate()
     learner.collect()

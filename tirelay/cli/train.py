@@ -8,8 +8,8 @@ from dataclasses import fields
 from tirelay.cli.options import (add_config_args, count, finish_command, load_run_config, positive_count,
                                   split_overrides, write_json)
 from tirelay.config import field_docs
-from tirelay.train.config import (ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, PRESETS, PRETRAINS,
-                                  TrainConfig)
+from tirelay.train.config import (ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, LANES_IN, PRESETS,
+                                  PRETRAINS, TrainConfig)
 from tirelay.types import POLICIES
 
 TRAIN_EPILOG = """\
@@ -38,7 +38,7 @@ def threads_arg(text: str) -> int:
 
 
 _CHOICES = {"algo": ALGOS, "eps_correction": EPS_CORRECTIONS, "activation": ACTIVATIONS, "features": FEATURES,
-            "encoder": ENCODERS, "pretrain": PRETRAINS}
+            "encoder": ENCODERS, "pretrain": PRETRAINS, "lanes_in": LANES_IN}
 
 
 def add_train_config_flags(p: argparse.ArgumentParser) -> None:
@@ -116,8 +116,9 @@ def register(sub, bench_sub) -> None:
     b.add_argument("--threads", type=threads_arg, default=1,
                    help="threads, or auto: 2 on an idle machine, else 1 (default 1; 0 = torch's default "
                         "intra-op threads). MAPPO / Mix-Greedy MAPPO with 2+ split each minibatch over that "
-                        "many update lanes of one torch thread each; MASAC / MADDPG use them as torch "
-                        "intra-op threads")
+                        "many update lanes of one torch thread each (processes that also share the rollout's "
+                        "worlds; --set lanes_in=threads for threads of one process); MASAC / MADDPG use them "
+                        "as torch intra-op threads")
     b.add_argument("--no-roofline", dest="roofline", action="store_false",
                    help="skip the FLOP count and the batched-GEMM roofline (a few seconds per measurement)")
     finish_command(b, _cmd_bench_train)
@@ -135,6 +136,7 @@ def _cmd_train(args, names: set[str]) -> int:
         env_cfg, table = load_run_config(args, train_ok=True)  # [train] of --config, then --set train fields
         tc = TrainConfig.from_dict({**PRESETS[args.preset], **table, **explicit})
         learner = train(args.out, env_cfg, tc, progress=args.progress)
+    learner.close()  # its lane processes, if any
     print(f"trained {learner.tc.seeds} replica(s) for {learner.env_steps:,} world-steps each "
           f"({learner.iteration} iterations); results in {args.out}/ (metrics.csv, checkpoint.pt, learning_curve.png)")
     return 0

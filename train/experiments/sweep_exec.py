@@ -177,6 +177,7 @@ def worker(sweep_dir: str | Path, name: str) -> int:
         except interrupts.Interrupted as e:  # the trainer kept what it could; the sweep, not train, resumes it
             raise interrupts.Interrupted(e.signum, f"run {name} stopped {e.where}; rerunning the sweep resumes it",
                                          e.where) from None
+        learner.close()  # its lane processes, if any
         print(f"run {name}: trained {learner.tc.seeds} replica(s) for {learner.env_steps:,} world-steps each "
               f"({learner.iteration} iterations)", flush=True)
         ev = plan.evaluate

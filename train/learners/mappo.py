@@ -22,11 +22,13 @@ from typing import NamedTuple
 import torch
 
 from tirelay.config import RelayConfig
-from tirelay.env import RelayEnv
+from tirelay.env import RelayEnv, region_view
+from tirelay.kernels.layout import Layout
 from tirelay.train.config import TrainConfig
 from tirelay.train.learners.explore import behaviour_log_prob, replace_actions
 from tirelay.train.networks.features import distance_potential, nfz_potential
 from tirelay.train.learners.gae import gae, next_values_for
+from tirelay.train.learners.lanes import LaneWorkers, SharedBlock, dtype_name
 from tirelay.train.learners.optim import FlatAdam
 from tirelay.train.networks.actions import ActionMap
 from tirelay.train.networks.models import make_actor, make_critic
@@ -76,6 +78,19 @@ class Rollout:
     truncated: torch.Tensor  # (S, T, Wr) bool: the episode hit max_steps in this step
     eps_t: torch.Tensor  # (T,) ε of each step
 
+    # fields with the worlds in dim 3 (agent data) and in dim 2 (world data); eps_t has none
+    AGENT_FIELDS = ("obs", "act", "mean", "logp", "logb", "alive", "replaced", "noise", "coin", "unif")
+    WORLD_FIELDS = ("state", "final_state", "reward", "truncated")
+
+    def worlds(self, j0: int, j1: int) -> "Rollout":
+        """Views of worlds j0..j1-1 of every replica (a lane's columns)."""
+        cut = {f: getattr(self, f)[:, :, :, j0:j1] for f in self.AGENT_FIELDS}
+        cut.update({f: getattr(self, f)[:, :, j0:j1] for f in self.WORLD_FIELDS})
+        return Rollout(**cut, eps_t=self.eps_t)
+
+    def fields(self) -> dict[str, torch.Tensor]:
+        return {f: getattr(self, f) for f in (*self.AGENT_FIELDS, *self.WORLD_FIELDS, "eps_t")}
+
     @classmethod
     def zeros(cls, S: int, N: int, T: int, Wr: int, D: int, Ds: int, A: int) -> "Rollout":
         f32, b = dict(dtype=torch.float32), dict(dtype=torch.bool)
@@ -89,18 +104,42 @@ class Rollout:
                    truncated=torch.zeros(S, T, Wr, **b), eps_t=torch.zeros(T, **f32))
 
 
+# worlds per replica below which `make_learner` keeps the lanes on threads: with fewer rows per call,
+# torch's CPU matmul may round a row differently than in the whole batch (MKL here: at 1-8 rows),
+# and lane processes step the policy of their own worlds only
+LANE_MIN_WORLDS = 16
+
+
+def world_slices(Wr: int, lanes: int) -> list[tuple[int, int]]:
+    """(j0, j1) of each lane's worlds of every replica: `lanes` contiguous slices of 0..Wr-1."""
+    bounds = [0] + [int(c[-1]) + 1 for c in torch.tensor_split(torch.arange(Wr), lanes)]
+    return list(zip(bounds, bounds[1:]))
+
+
 class MAPPO(PopulationLearner):
     """S replicas of (Mix-Greedy) MAPPO with their env (S x worlds worlds)."""
 
-    def __init__(self, env_config: RelayConfig, tc: TrainConfig, lanes: int = 1) -> None:
-        """lanes: threads each minibatch's gradient is split over (`_minibatch_grads`); 1 = one after
-        the other, bit for bit as before lanes existed."""
+    def __init__(self, env_config: RelayConfig, tc: TrainConfig, lanes: int = 1, processes: bool = False,
+                 _worker: tuple[int, "SharedBlock"] | None = None) -> None:
+        """lanes: parts each minibatch's gradient is split over (`_minibatch_grads`); 1 = one after
+        the other, bit for bit as before lanes existed. processes: the lanes run in processes, each
+        also stepping a slice of the worlds (lanes.py; the same bits as lanes on threads), else on
+        threads of this process. `_worker` (lane, shared block): this object is that lane's worker."""
         if lanes < 1:
             raise ValueError(f"lanes must be >= 1, got {lanes}")
-        self.env_config, self.tc, self.lanes = env_config, tc, lanes
-        self._pool: ThreadPoolExecutor | None = None
         self.S, self.Wr, self.N, self.T = S, Wr, N, T = tc.seeds, tc.worlds, env_config.n_uavs, tc.rollout_steps
-        self.env = RelayEnv(env_config, S * Wr, seed=tc.seed_list)
+        if processes and lanes > Wr:
+            raise ValueError(f"{lanes} lane processes need at least as many worlds per replica, got worlds={Wr}")
+        self.env_config, self.tc, self.lanes = env_config, tc, lanes
+        self.processes = bool(processes) and lanes > 1
+        self._pool: ThreadPoolExecutor | None = None
+        self._workers: LaneWorkers | None = None
+        self._closed = False
+        # worlds j0..j1-1 of every replica per rollout lane: all of them here unless lanes run in processes
+        self.world_lanes = world_slices(Wr, lanes if self.processes else 1)
+        self.lane = 0 if _worker is None else _worker[0]
+        j0, j1 = self.world_lanes[self.lane]
+        self.env = RelayEnv(env_config, S * (j1 - j0), seed=tc.seed_list, first_world=j0)
         D, Ds, self.A = self.env.obs_dim, self.env.state_dim, env_config.act_dim
         self.n_critics = N if tc.critic_per_agent else 1  # critics per replica
         self.gens = [torch.Generator().manual_seed(s) for s in tc.seed_list]
@@ -110,8 +149,6 @@ class MAPPO(PopulationLearner):
             self.actor.init_replica(s, g)
             self.critic.init_replica(s, g)
         self._params = list(self.actor.parameters()) + list(self.critic.parameters())
-        self.opt = FlatAdam([{"params": list(self.actor.parameters()), "lr": tc.lr},
-                             {"params": list(self.critic.parameters()), "lr": tc.critic_lr}], eps=tc.adam_eps)
         self.value_norm = ValueNorm(self.critic.pop, tc.value_norm_beta, enabled=tc.value_norm)
         self.iteration = 0
         self.env_steps = 0  # world-steps per replica so far
@@ -120,7 +157,14 @@ class MAPPO(PopulationLearner):
 
         self.ro = Rollout.zeros(S, N, T, Wr, D, Ds, self.A)
         self._episode_buffers()
-        self.env_act = torch.zeros(S * Wr, N, self.A, dtype=torch.float32)
+        self.env_act = torch.zeros(S * (j1 - j0), N, self.A, dtype=torch.float32)
+        if _worker is not None:
+            self._adopt_block(_worker[1])  # a worker: no optimiser, its parameters are main's
+            return
+        self.opt = FlatAdam([{"params": list(self.actor.parameters()), "lr": tc.lr},
+                             {"params": list(self.critic.parameters()), "lr": tc.critic_lr}], eps=tc.adam_eps)
+        if self.processes:
+            self._start_workers()
 
     # ------------------------------------------------------------------ rollout
     def _std_view(self) -> torch.Tensor:
@@ -129,8 +173,11 @@ class MAPPO(PopulationLearner):
 
     @torch.no_grad()
     def collect(self) -> None:
-        """T steps of every world into the buffers (actions from π, a share ε replaced)."""
-        tc, S, N, T, Wr, A = self.tc, self.S, self.N, self.T, self.Wr, self.A
+        """T steps of every world into the buffers (actions from π, a share ε replaced); with lane
+        processes each lane steps its own worlds meanwhile."""
+        if self._closed:
+            raise RuntimeError("this learner's lane processes were closed (close()); build a new learner to train on")
+        tc, S, T, Wr = self.tc, self.S, self.T, self.Wr
         ro = self.ro
         t0 = time.perf_counter()
         eps = [tc.epsilon(self.env_steps + t * Wr) for t in range(T)]
@@ -140,19 +187,41 @@ class MAPPO(PopulationLearner):
             if max(eps) > 0:
                 torch.rand(ro.coin.shape[1:], generator=g, out=ro.coin[s])
                 torch.rand(ro.unif.shape[1:], generator=g, out=ro.unif[s])
+        if self._workers is not None:
+            self._publish_params()
+            for k in range(1, len(self.world_lanes)):
+                self._workers.send(k, {"cmd": "collect", "eps": eps})
+        t_env = self._rollout(eps)
+        if self._workers is not None:
+            for k in range(1, len(self.world_lanes)):
+                self._workers.receive(k)
         log_std = self._std_view()
-        std = log_std.exp()
+        ro.logp.copy_(gaussian_log_prob(ro.act, ro.mean, log_std[:, :, None]))
+        if tc.eps_correction == "mixture":
+            ro.logb.copy_(behaviour_log_prob(ro.logp, ro.act, ro.eps_t.view(1, 1, T, 1)))
+        self.env_steps += T * Wr
+        self.timings["env"] += t_env
+        self.timings["policy"] += time.perf_counter() - t0 - t_env
+
+    def _rollout(self, eps: list[float]) -> float:
+        """This lane's worlds through the T steps (the draws already in the buffers); returns the
+        seconds spent in env.step."""
+        S, N, T, A = self.S, self.N, self.T, self.A
+        j0, j1 = self.world_lanes[self.lane]
+        Wk = j1 - j0
+        ro = self.ro.worlds(j0, j1) if Wk < self.Wr else self.ro
+        std = self._std_view().exp()
         env, info = self.env, self.env.info
-        obs_now = env.obs.view(S, Wr, N, -1).transpose(1, 2)  # (S, N, Wr, D) views of env buffers
-        state_now = env.state.view(S, Wr, -1)
-        alive_now = env.alive.view(S, Wr, N).transpose(1, 2)
+        obs_now = env.obs.view(S, Wk, N, -1).transpose(1, 2)  # (S, N, Wk, D) views of env buffers
+        state_now = env.state.view(S, Wk, -1)
+        alive_now = env.alive.view(S, Wk, N).transpose(1, 2)
         t_env = 0.0
         for t in range(T):
             obs = ro.obs[:, :, t]
             obs.copy_(obs_now)
             ro.state[:, t].copy_(state_now)
             ro.alive[:, :, t].copy_(alive_now)
-            mean = self.actor.mean(obs.reshape(self.actor.pop, -1, obs.shape[-1])).view(S, N, Wr, A)
+            mean = self.actor.mean(obs.reshape(self.actor.pop, -1, obs.shape[-1])).view(S, N, Wk, A)
             a = mean + std * ro.noise[:, :, t]
             if eps[t] > 0:
                 a, rep = replace_actions(a, ro.coin[:, :, t], ro.unif[:, :, t], eps[t])
@@ -161,21 +230,16 @@ class MAPPO(PopulationLearner):
                 ro.replaced[:, :, t] = False
             ro.act[:, :, t] = a
             ro.mean[:, :, t] = mean  # the densities of all T steps after the loop: the same ops, fewer calls
-            self.env_act.copy_(self.action_map(a.transpose(1, 2).reshape(S * Wr, N, A), env.obs, env))
+            self.env_act.copy_(self.action_map(a.transpose(1, 2).reshape(S * Wk, N, A), env.obs, env))
             t1 = time.perf_counter()
             res = env.step(self.env_act)
             t_env += time.perf_counter() - t1
-            ro.reward[:, t] = res.reward.view(S, Wr)
-            ro.truncated[:, t] = res.truncated.view(S, Wr)
-            ro.final_state[:, t] = info["final_state"].view(S, Wr, -1)
-            self._record_episodes(t)
+            ro.reward[:, t] = res.reward.view(S, Wk)
+            ro.truncated[:, t] = res.truncated.view(S, Wk)
+            ro.final_state[:, t] = info["final_state"].view(S, Wk, -1)
+            self._record_episodes(t, (j0, j1))
         ro.state[:, T].copy_(state_now)
-        ro.logp.copy_(gaussian_log_prob(ro.act, ro.mean, log_std[:, :, None]))
-        if tc.eps_correction == "mixture":
-            ro.logb.copy_(behaviour_log_prob(ro.logp, ro.act, ro.eps_t.view(1, 1, T, 1)))
-        self.env_steps += T * Wr
-        self.timings["env"] += t_env
-        self.timings["policy"] += time.perf_counter() - t0 - t_env
+        return t_env
 
     # ------------------------------------------------------------------- update
     def _values(self, state: torch.Tensor) -> torch.Tensor:
@@ -289,9 +353,18 @@ class MAPPO(PopulationLearner):
             loss.backward()
             return diag
         parts = list(zip(torch.tensor_split(mb_a, self.lanes, dim=1), torch.tensor_split(mb_c, self.lanes, dim=1)))
-        others = [self._lane_pool().submit(self._part_grads, b, pa, pc, cnt, n_c, False) for pa, pc in parts[1:]]
-        grads, diag = self._part_grads(b, *parts[0], cnt, n_c, True)
-        results = [other.result() for other in others]
+        if self._workers is not None:  # lane k's rows into its slot of the shared block, then its part there
+            self._block["cnt"].copy_(cnt)
+            for k, (pa, pc) in enumerate(parts[1:], 1):
+                self._block[f"pa{k}"][:, :pa.shape[1]].copy_(pa)
+                self._block[f"pc{k}"][:, :pc.shape[1]].copy_(pc)
+                self._workers.send(k, {"cmd": "grads", "ma": pa.shape[1], "mc": pc.shape[1], "n_c": n_c})
+            grads, diag = self._part_grads(b, *parts[0], cnt, n_c, True)
+            results = [self._lane_result(k) for k in range(1, self.lanes)]
+        else:
+            others = [self._lane_pool().submit(self._part_grads, b, pa, pc, cnt, n_c, False) for pa, pc in parts[1:]]
+            grads, diag = self._part_grads(b, *parts[0], cnt, n_c, True)
+            results = [other.result() for other in others]
         for more, d in results[:-1]:
             grads = [g if h is None else (h if g is None else g + h) for g, h in zip(grads, more)]
             diag = {k: v + d[k] for k, v in diag.items()}
@@ -307,8 +380,11 @@ class MAPPO(PopulationLearner):
 
     def _part_grads(self, b: "Batch", mb_a: torch.Tensor, mb_c: torch.Tensor, cnt: torch.Tensor, n_c: int,
                     entropy: bool) -> tuple[list[torch.Tensor | None], dict]:
-        with lanes_calls():  # the forward in a few TorchScript calls, each without the GIL (scripted.py)
+        if self.processes:  # lane processes: no other thread of this process to wait for
             loss, diag = self._loss(b, mb_a, mb_c, cnt, n_c, entropy)
+        else:
+            with lanes_calls():  # the forward in a few TorchScript calls, each without the GIL (scripted.py)
+                loss, diag = self._loss(b, mb_a, mb_c, cnt, n_c, entropy)
         return list(torch.autograd.grad(loss, self._params, allow_unused=True)), diag
 
     def _lane_pool(self) -> ThreadPoolExecutor:
@@ -324,6 +400,8 @@ class MAPPO(PopulationLearner):
         tc = self.tc
         with torch.no_grad():
             b = self._training_batch()
+            if self._workers is not None:
+                b = self._share_batch(b)
         frac = self._lr_frac()
         self.opt.param_groups[0]["lr"] = tc.lr * frac
         self.opt.param_groups[1]["lr"] = tc.critic_lr * frac
@@ -339,6 +417,8 @@ class MAPPO(PopulationLearner):
                 diag["actor_grad_norm"] = self.opt.clip_group(0, tc.max_grad_norm)
                 diag["critic_grad_norm"] = self.opt.clip_group(1, tc.max_grad_norm)
                 self.opt.step()
+                if self._workers is not None:
+                    self._publish_params()
                 for k, v in diag.items():
                     sums[k] = sums[k] + v if k in sums else v.clone()
                 n_mb += 1
@@ -362,6 +442,164 @@ class MAPPO(PopulationLearner):
             perm_a = perm_a.repeat_interleave(self.N, 0)
         return perm_c, perm_a
 
+    # ------------------------------------------------------------ lane processes
+    def _block_specs(self) -> list[tuple[str, tuple[int, ...], str]]:
+        """Every tensor the lanes share (lanes.SharedBlock): the rollout, the episode records, the
+        training batch, the parameters, and per worker its rows, gradients and env state."""
+        S, T, Wr, C, tc = self.S, self.T, self.Wr, self.n_critics, self.tc
+        specs = [(f"ro.{f}", tuple(t.shape), dtype_name(t.dtype)) for f, t in self.ro.fields().items()]
+        specs += [("done", tuple(self.done.shape), "bool"), ("ep_terms", tuple(self.ep_terms.shape), "float32")]
+        specs += [(f"ep.{k}", tuple(v.shape), "float32") for k, v in self.ep.items()]
+        Pa = self.actor.pop
+        Ba = self.ro.obs[..., 0].numel() // Pa
+        specs += [(f"batch.{f}", (Pa, Ba), "float32") for f in ("adv", "mask", "weight")]
+        specs += [("batch.state", (S, T * Wr, self.env.state_dim), "float32"),
+                  ("batch.ret", (S * C, T * Wr), "float32"), ("batch.v_old", (S * C, T * Wr), "float32"),
+                  ("cnt", (Pa,), "float32"), ("params", (sum(p.numel() for p in self._params),), "float32")]
+        rows_a, rows_c = -(-Ba // tc.minibatches), -(-T * Wr // tc.minibatches)  # the largest minibatch
+        for k in range(1, self.lanes):
+            j0, j1 = self.world_lanes[k]
+            specs += [(f"pa{k}", (Pa, rows_a), "int64"), (f"pc{k}", (S, rows_c), "int64"),
+                      (f"grad{k}", (sum(p.numel() for p in self._params),), "float32"),
+                      (f"has{k}", (len(self._params),), "bool")]
+            sizes = Layout(self.env_config, S * (j1 - j0)).sizes
+            specs += [(f"env{k}.{b}", (n,), {"f": "float32", "i": "int32", "b": "uint8"}[b]) for b, n in sizes.items()]
+        return specs
+
+    def _adopt_block(self, block: SharedBlock) -> None:
+        """Use the block's tensors for the rollout, the episode records and the training batch; a
+        worker's parameters become views of the block's (main writes them)."""
+        self._block = block
+        self.ro = Rollout(**{f: block[f"ro.{f}"] for f in self.ro.fields()})
+        self.done, self.ep_terms = block["done"], block["ep_terms"]
+        self.ep = {k: block[f"ep.{k}"] for k in self.ep}
+        self._grad_slots = {k: self._param_views(block[f"grad{k}"]) for k in range(1, self.lanes)}
+        if self.lane > 0:
+            for p, view in zip(self._params, self._param_views(block["params"])):
+                p.data = view
+        Pa, D = self.actor.pop, self.ro.obs.shape[-1]
+        self._shared_batch = Batch(
+            obs=self.ro.obs.view(Pa, -1, D), act=self.ro.act.view(Pa, -1, self.A), logp=self.ro.logp.view(Pa, -1),
+            adv=block["batch.adv"], mask=block["batch.mask"],
+            weight=block["batch.weight"] if self.tc.eps_correction == "mixture" else None,
+            state=block["batch.state"], ret=block["batch.ret"], v_old=block["batch.v_old"], explained=torch.zeros(self.S))
+
+    def _param_views(self, flat: torch.Tensor) -> list[torch.Tensor]:
+        views, off = [], 0
+        for p in self._params:
+            views.append(flat[off:off + p.numel()].view(p.shape))
+            off += p.numel()
+        return views
+
+    def _start_workers(self) -> None:
+        block = SharedBlock(self._block_specs())
+        self._adopt_block(block)
+        self._publish_params()
+        setup = {"env_config": self.env_config.to_dict(), "tc": self.tc.to_dict(), "lanes": self.lanes}
+        self._workers = LaneWorkers(self, self.lanes, setup, block)
+
+    def _publish_params(self) -> None:
+        """The parameters into the block, where the workers' networks read them."""
+        torch.cat([p.detach().reshape(-1) for p in self._params], out=self._block["params"])
+
+    def _share_batch(self, b: "Batch") -> "Batch":
+        """The training batch in the block's tensors (the rollout's fields are there already)."""
+        sb = self._shared_batch
+        for name in ("adv", "mask", "weight", "state", "ret", "v_old"):
+            x = getattr(b, name)
+            if x is not None:
+                getattr(sb, name).copy_(x)
+        return sb._replace(explained=b.explained)
+
+    def _lane_result(self, k: int) -> tuple[list[torch.Tensor | None], dict]:
+        """Worker k's part: its gradients (views of its slot, None where it had none) and diagnostics."""
+        reply = self._workers.receive(k)
+        has = self._block[f"has{k}"].tolist()
+        grads = [view if h else None for view, h in zip(self._grad_slots[k], has)]
+        diag = {name: torch.tensor(vals, dtype=torch.float32).view(shape) for name, (shape, vals) in reply["diag"].items()}
+        return grads, diag
+
+    def lane_command(self, cmd: str, msg: dict) -> dict:
+        """A worker's answer to main's command (lanes.worker_main)."""
+        if cmd == "collect":
+            with torch.no_grad():
+                return {"env_s": self._rollout(msg["eps"])}
+        if cmd == "grads":
+            k, block = self.lane, self._block
+            grads, diag = self._part_grads(self._shared_batch, block[f"pa{k}"][:, :msg["ma"]],
+                                           block[f"pc{k}"][:, :msg["mc"]], block["cnt"], msg["n_c"], False)
+            for view, g in zip(self._grad_slots[k], grads):
+                if g is not None:
+                    view.copy_(g)
+            block[f"has{k}"].copy_(torch.tensor([g is not None for g in grads]))
+            return {"diag": {name: [list(v.shape), v.reshape(-1).tolist()] for name, v in diag.items()}}
+        if cmd in ("save_env", "load_env"):
+            slot = self._env_slot(self.lane)
+            for name, v in self.env.world_regions().items():
+                if cmd == "save_env":
+                    slot[name].copy_(v)
+                else:
+                    v.copy_(slot[name])
+            return {}
+        raise ValueError(f"unknown lane command {cmd!r}")
+
+    def _env_slot(self, k: int) -> dict[str, torch.Tensor]:
+        """Worker k's env regions in the block, (S x its worlds, ...) views by name."""
+        j0, j1 = self.world_lanes[k]
+        layout = Layout(self.env_config, self.S * (j1 - j0))
+        bufs = {b: self._block[f"env{k}.{b}"] for b in layout.sizes}
+        return {name: region_view(layout, bufs, name) for name in layout.regions}
+
+    def _env_state(self) -> dict:
+        """The env's state dict, as one env of all S x Wr worlds would hold it (the lanes' worlds
+        gathered region by region), so a checkpoint resumes with any number of lanes."""
+        if self._workers is None:
+            return self.env.state_dict()
+        self._workers.call_all({"cmd": "save_env"})
+        full = self._full_env()
+        for name, v in full.world_regions().items():
+            whole = v.view(self.S, self.Wr, *v.shape[1:])
+            for k, (j0, j1) in enumerate(self.world_lanes):
+                part = self.env.world_regions()[name] if k == 0 else self._env_slot(k)[name]
+                whole[:, j0:j1].copy_(part.view(self.S, j1 - j0, *v.shape[1:]))
+        return full.state_dict()
+
+    def _load_env_state(self, state: dict) -> None:
+        if self._workers is None:
+            self.env.load_state_dict(state)
+            return
+        full = self._full_env()
+        full.load_state_dict(state)
+        for name, v in full.world_regions().items():
+            whole = v.view(self.S, self.Wr, *v.shape[1:])
+            for k, (j0, j1) in enumerate(self.world_lanes):
+                part = self.env.world_regions()[name] if k == 0 else self._env_slot(k)[name]
+                part.copy_(whole[:, j0:j1].reshape(part.shape))
+        self._workers.call_all({"cmd": "load_env"})
+
+    def _full_env(self) -> RelayEnv:
+        """An env of all S x Wr worlds, never stepped: the layout that checkpoints hold."""
+        if getattr(self, "_full", None) is None:
+            self._full = RelayEnv(self.env_config, self.S * self.Wr, seed=self.tc.seed_list)
+        return self._full
+
+    @property
+    def own_world_share(self) -> float:
+        """The share of the worlds this process steps in the rollout (1 but with lane processes)."""
+        j0, j1 = self.world_lanes[self.lane]
+        return (j1 - j0) / self.Wr
+
+    def worker_cpu_seconds(self) -> float:
+        return 0.0 if self._workers is None else self._workers.cpu_seconds()
+
+    def close(self) -> None:
+        """Stop the lane processes; the learner cannot iterate afterwards (it holds only its own
+        worlds), but its networks, state dict and checkpoints stay usable."""
+        if self._workers is not None:
+            self._workers.close()
+            self._workers = None
+            self._closed = True
+
     # ---------------------------------------------------------------- metrics
     def iterate(self) -> dict[str, torch.Tensor]:
         """One collect + update; (S,) per-replica metrics (episode ones and learning ones)."""
@@ -375,7 +613,7 @@ class MAPPO(PopulationLearner):
         return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
                 "optimizer": self.opt.state_dict(), "value_norm": self.value_norm.state_dict(),
                 "generators": [g.get_state() for g in self.gens], "iteration": self.iteration,
-                "env_steps": self.env_steps, "env": self.env.state_dict()}
+                "env_steps": self.env_steps, "env": self._env_state()}
 
     def load_state_dict(self, d: dict) -> None:
         self.actor.load_state_dict(d["actor"])
@@ -385,4 +623,4 @@ class MAPPO(PopulationLearner):
         for g, st in zip(self.gens, d["generators"], strict=True):
             g.set_state(st)
         self.iteration, self.env_steps = int(d["iteration"]), int(d["env_steps"])
-        self.env.load_state_dict(d["env"])
+        self._load_env_state(d["env"])

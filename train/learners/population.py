@@ -4,7 +4,8 @@ off-policy learners' `offpolicy.py` derive from `PopulationLearner`).
 
 A subclass sets, before using these methods: `env` (a RelayEnv of S x Wr worlds), `tc`
 (its TrainConfig), `S`, `T` (steps per iteration), `Wr` (worlds per replica) and
-`iteration`; it calls `_episode_buffers()` once and `_record_episodes(t)` after step t.
+`iteration`; it calls `_episode_buffers()` once and `_record_episodes(t)` after step t
+(MAPPO's lane processes: each lane's env holds a slice of the worlds, `_record_episodes(t, worlds)`).
 """
 
 from __future__ import annotations
@@ -40,15 +41,25 @@ class PopulationLearner:
         self.ep = {k: torch.zeros(S, T, Wr, dtype=torch.float32) for k, _ in EPISODE_INFO}
         self.ep_terms = torch.zeros(S, T, Wr, len(TERM_NAMES), dtype=torch.float32)
 
-    def _record_episodes(self, t: int) -> None:
-        """Step t's finished episodes (env.info after the step) into the episode buffers."""
-        info, S, Wr = self.env.info, self.S, self.Wr
-        self.done[:, t] = info["done"].view(S, Wr)
+    def _record_episodes(self, t: int, worlds: tuple[int, int] | None = None) -> None:
+        """Step t's finished episodes (env.info after the step) into the episode buffers; `worlds`
+        (j0, j1): the env holds worlds j0..j1-1 of each replica (a lane's slice), else all Wr."""
+        info, S = self.env.info, self.S
+        j0, j1 = (0, self.Wr) if worlds is None else worlds
+        Wk = j1 - j0
+        self.done[:, t, j0:j1] = info["done"].view(S, Wk)
         if not bool(info["done"].any()):  # most steps: nothing to record (unfinished slots are masked out)
             return
         for key, name in EPISODE_INFO:
-            self.ep[key][:, t] = info[name].view(S, Wr)
-        self.ep_terms[:, t] = info["episode_terms"].view(S, Wr, -1)
+            self.ep[key][:, t, j0:j1] = info[name].view(S, Wk)
+        self.ep_terms[:, t, j0:j1] = info["episode_terms"].view(S, Wk, -1)
+
+    def close(self) -> None:
+        """Stop any worker processes (MAPPO's lane processes); the learner can still be read."""
+
+    def worker_cpu_seconds(self) -> float:
+        """CPU seconds used by worker processes so far (0 without them)."""
+        return 0.0
 
     def _lr_frac(self) -> float:
         return max(0.0, 1.0 - self.iteration / self.tc.iterations) if self.tc.anneal_lr else 1.0

@@ -1,0 +1,92 @@
+"""Interleaved rounds of whole training iterations: an old checkout on one torch thread, and this
+checkout with MAPPO's two update lanes on threads and in processes (docs/training.md, "Lanes in
+processes"). Each round runs every setting once in each configuration, each in a fresh process;
+the machine's speed drifts, so only a round's own ratios compare:
+
+    python docs/examples/lanes_rounds.py /path/to/2d57933-checkout 6 results.csv            # ~15 minutes
+    python docs/examples/lanes_rounds.py /path/to/2d57933-checkout 4 more.csv mappo-1024 mixgreedy
+    python docs/examples/lanes_rounds.py --table results.csv more.csv                       # the table again
+
+Settings as in speed_rounds.py: mappo, mixgreedy (defaults), mappo-1024, mixgreedy-1024 (1024
+worlds x 64 steps x 5 epochs x 4 minibatches). Run it from a directory outside both checkouts
+(e.g. /tmp), with the old checkout prepared as speed_rounds.py says.
+"""
+import collections
+import csv
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+BIG = ["worlds=1024", "rollout_steps=64", "epochs=5", "minibatches=4"]
+SETTINGS = {"mappo": ("mappo", []), "mappo-1024": ("mappo", BIG), "mixgreedy": ("mixgreedy", []),
+            "mixgreedy-1024": ("mixgreedy", BIG)}
+# configuration: (old checkout?, threads, extra train fields)
+CONFIGS = {"old": (True, 1, []), "threads": (False, 2, ["lanes_in=threads"]), "processes": (False, 2, [])}
+
+
+def speed(checkout: Path | None, algo: str, threads: int, fields: list[str]) -> int:
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)  # this checkout: the installed (editable) package
+    if checkout is not None:
+        env["PYTHONPATH"] = str(checkout)
+    out = subprocess.run([sys.executable, str(HERE / "train_speed.py"), algo, str(threads), *fields], env=env,
+                         capture_output=True, text=True, check=True).stdout
+    return int(out.split()[-1])
+
+
+def table(paths: list[str]) -> None:
+    rounds = collections.defaultdict(dict)
+    for path in paths:
+        for row in csv.DictReader(open(path)):
+            rounds[(row["setting"], row["round"], path)][row["config"]] = int(row["world_steps_per_s"])
+    by = collections.defaultdict(list)
+    for (setting, _, _), v in rounds.items():
+        if len(v) == len(CONFIGS):
+            by[setting].append(v)
+
+    def ratios(vs: list[dict], a: str, b: str) -> str:
+        r = [v[a] / v[b] for v in vs]
+        return f"{statistics.median(r):.2f}x ({min(r):.2f}-{max(r):.2f})"
+
+    print("| learner, setting | rounds | old, 1 thread | lanes on threads | lanes in processes | threads / old "
+          "| processes / old | processes / threads |")
+    print("|---|---|---|---|---|---|---|---|")
+    for setting in [s for s in SETTINGS if s in by]:
+        vs = by[setting]
+        med = {c: statistics.median(v[c] for v in vs) for c in CONFIGS}
+        print(f"| {setting} | {len(vs)} | {med['old']:,.0f} | {med['threads']:,.0f} | {med['processes']:,.0f} | "
+              f"{ratios(vs, 'threads', 'old')} | {ratios(vs, 'processes', 'old')} | "
+              f"{ratios(vs, 'processes', 'threads')} |")
+
+
+def main() -> None:
+    if sys.argv[1] == "--table":
+        table(sys.argv[2:])
+        return
+    old, rounds, out = Path(sys.argv[1]), int(sys.argv[2]), Path(sys.argv[3])
+    settings = sys.argv[4:] or list(SETTINGS)
+    unknown = [s for s in settings if s not in SETTINGS]
+    if unknown:
+        sys.exit(f"unknown settings {unknown}; choose from {list(SETTINGS)}")
+    new_file = not out.exists()
+    with open(out, "a", newline="") as f:
+        w = csv.writer(f)
+        if new_file:
+            w.writerow(["round", "setting", "config", "world_steps_per_s", "time"])
+        for r in range(rounds):
+            for setting in settings:
+                algo, fields = SETTINGS[setting]
+                for config, (is_old, threads, extra) in CONFIGS.items():
+                    v = speed(old if is_old else None, algo, threads, fields + extra)
+                    w.writerow([r, setting, config, v, time.strftime("%Y-%m-%d %H:%M:%S")])
+                    f.flush()
+                    print(f"round {r} {setting} {config}: {v:,} world-steps/s", flush=True)
+    table([str(out)])
+
+
+if __name__ == "__main__":
+    main()
