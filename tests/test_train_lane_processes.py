@@ -14,7 +14,8 @@ from tirelay.env import RelayEnv
 from tirelay.train.algos import make_learner
 from tirelay.train.config import TrainConfig
 from tirelay.train.learners.lanes import LaneError, SharedBlock
-from tirelay.train.learners.mappo import MAPPO, world_slices
+from tirelay.train.learners.mappo import MAPPO
+from tirelay.train.learners.mappo_lanes import world_slices
 
 # terminations, dead UAVs and truncations within an iteration (as tests/test_train_lanes.py)
 ENV = RelayConfig(n_uavs=2, n_ground=3, max_steps=10, nfz_mode="destroy", n_nfz=6, battery_mah=400.0)
@@ -81,9 +82,10 @@ def test_a_shared_block_is_the_same_memory_in_two_mappings():
         one.unlink()
 
 
-@pytest.mark.parametrize("variant, lanes", [(dict(), 2),
-                                            (dict(algo="mixgreedy", eps_correction="mixture", critic_per_agent=True), 2),
-                                            (dict(share_policy=True, value_clip=0.2), 3)])
+MIXTURE = dict(algo="mixgreedy", eps_correction="mixture", critic_per_agent=True)
+
+
+@pytest.mark.parametrize("variant, lanes", [(dict(), 2), (MIXTURE, 2), (dict(share_policy=True, value_clip=0.2), 3)])
 def test_lane_processes_give_the_thread_lanes_bits(variant, lanes):
     tc = TrainConfig(**{**BASE, **variant})
     threads, procs = MAPPO(ENV, tc, lanes=lanes), MAPPO(ENV, tc, lanes=lanes, processes=True)

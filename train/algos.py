@@ -26,7 +26,8 @@ def make_learner(env_config: RelayConfig, tc: TrainConfig, lanes: int = 1, proce
         from tirelay.train.learners.masac import MASAC
 
         return MASAC(env_config, tc)
-    from tirelay.train.learners.mappo import LANE_MIN_WORLDS, MAPPO
+    from tirelay.train.learners.mappo import MAPPO
+    from tirelay.train.learners.mappo_lanes import LANE_MIN_WORLDS
 
     if processes is None:  # lane processes where each has worlds enough for the same bits as threads
         processes = tc.lanes_in == "processes" and tc.worlds >= LANE_MIN_WORLDS * lanes and os.name == "posix"

@@ -16,19 +16,18 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
-from typing import NamedTuple
 
 import torch
 
 from tirelay.config import RelayConfig
-from tirelay.env import RelayEnv, region_view
-from tirelay.kernels.layout import Layout
+from tirelay.env import RelayEnv
 from tirelay.train.config import TrainConfig
 from tirelay.train.learners.explore import behaviour_log_prob, replace_actions
 from tirelay.train.networks.features import distance_potential, nfz_potential
 from tirelay.train.learners.gae import gae, next_values_for
-from tirelay.train.learners.lanes import LaneWorkers, SharedBlock, dtype_name
+from tirelay.train.learners.lanes import LaneWorkers, SharedBlock
+from tirelay.train.learners.mappo_lanes import LaneProcesses, world_slices
+from tirelay.train.learners.ppo_data import Batch, Rollout
 from tirelay.train.learners.optim import FlatAdam
 from tirelay.train.networks.actions import ActionMap
 from tirelay.train.networks.models import make_actor, make_critic
@@ -43,80 +42,7 @@ LEARN_COLUMNS = ("eps", "policy_loss", "value_loss", "entropy", "approx_kl", "cl
                  "actor_grad_norm", "critic_grad_norm")
 
 
-class Batch(NamedTuple):
-    """One iteration's training data, flat per population member (row p = member p)."""
-
-    obs: torch.Tensor  # (P_a, B_a, obs_dim)
-    act: torch.Tensor  # (P_a, B_a, A) normalised actions as taken
-    logp: torch.Tensor  # (P_a, B_a) log π_old(a)
-    adv: torch.Tensor  # (P_a, B_a) normalised advantages
-    mask: torch.Tensor  # (P_a, B_a) 1 where the sample enters the policy loss
-    weight: torch.Tensor | None  # (P_a, B_a) π_old/b for eps_correction 'mixture'
-    state: torch.Tensor  # (S, B_c, state_dim)
-    ret: torch.Tensor  # (S*C, B_c) normalised returns
-    v_old: torch.Tensor  # (S*C, B_c) normalised rollout-time values
-    explained: torch.Tensor  # (S,) explained variance of the rollout-time values
-
-@dataclass
-class Rollout:
-    """One iteration's rollout, every tensor with the replica first (S replicas, N UAVs,
-    T steps, Wr worlds per replica); filled in place by `MAPPO.collect`."""
-
-    obs: torch.Tensor  # (S, N, T, Wr, obs_dim) what each UAV saw
-    act: torch.Tensor  # (S, N, T, Wr, A) normalised actions as taken (after ε replacement)
-    mean: torch.Tensor  # (S, N, T, Wr, A) π's mean at each step
-    logp: torch.Tensor  # (S, N, T, Wr) log π_old(a)
-    logb: torch.Tensor  # (S, N, T, Wr) log of the behaviour density (eps_correction 'mixture')
-    alive: torch.Tensor  # (S, N, T, Wr) bool: the UAV acted in this step
-    replaced: torch.Tensor  # (S, N, T, Wr) bool: its action was a uniform box draw
-    noise: torch.Tensor  # (S, N, T, Wr, A) the Gaussian draws of the step
-    coin: torch.Tensor  # (S, N, T, Wr) the ε coin draws
-    unif: torch.Tensor  # (S, N, T, Wr, A) the uniform replacement draws
-    state: torch.Tensor  # (S, T + 1, Wr, state_dim) global state before each step, and after the last
-    final_state: torch.Tensor  # (S, T, Wr, state_dim) the finished episode's last state (where done)
-    reward: torch.Tensor  # (S, T, Wr) the team reward
-    truncated: torch.Tensor  # (S, T, Wr) bool: the episode hit max_steps in this step
-    eps_t: torch.Tensor  # (T,) ε of each step
-
-    # fields with the worlds in dim 3 (agent data) and in dim 2 (world data); eps_t has none
-    AGENT_FIELDS = ("obs", "act", "mean", "logp", "logb", "alive", "replaced", "noise", "coin", "unif")
-    WORLD_FIELDS = ("state", "final_state", "reward", "truncated")
-
-    def worlds(self, j0: int, j1: int) -> "Rollout":
-        """Views of worlds j0..j1-1 of every replica (a lane's columns)."""
-        cut = {f: getattr(self, f)[:, :, :, j0:j1] for f in self.AGENT_FIELDS}
-        cut.update({f: getattr(self, f)[:, :, j0:j1] for f in self.WORLD_FIELDS})
-        return Rollout(**cut, eps_t=self.eps_t)
-
-    def fields(self) -> dict[str, torch.Tensor]:
-        return {f: getattr(self, f) for f in (*self.AGENT_FIELDS, *self.WORLD_FIELDS, "eps_t")}
-
-    @classmethod
-    def zeros(cls, S: int, N: int, T: int, Wr: int, D: int, Ds: int, A: int) -> "Rollout":
-        f32, b = dict(dtype=torch.float32), dict(dtype=torch.bool)
-        agent = (S, N, T, Wr)
-        return cls(obs=torch.zeros(*agent, D, **f32), act=torch.zeros(*agent, A, **f32),
-                   mean=torch.zeros(*agent, A, **f32), logp=torch.zeros(agent, **f32),
-                   logb=torch.zeros(agent, **f32), alive=torch.zeros(agent, **b), replaced=torch.zeros(agent, **b),
-                   noise=torch.zeros(*agent, A, **f32), coin=torch.zeros(agent, **f32),
-                   unif=torch.zeros(*agent, A, **f32), state=torch.zeros(S, T + 1, Wr, Ds, **f32),
-                   final_state=torch.zeros(S, T, Wr, Ds, **f32), reward=torch.zeros(S, T, Wr, **f32),
-                   truncated=torch.zeros(S, T, Wr, **b), eps_t=torch.zeros(T, **f32))
-
-
-# worlds per replica below which `make_learner` keeps the lanes on threads: with fewer rows per call,
-# torch's CPU matmul may round a row differently than in the whole batch (MKL here: at 1-8 rows),
-# and lane processes step the policy of their own worlds only
-LANE_MIN_WORLDS = 16
-
-
-def world_slices(Wr: int, lanes: int) -> list[tuple[int, int]]:
-    """(j0, j1) of each lane's worlds of every replica: `lanes` contiguous slices of 0..Wr-1."""
-    bounds = [0] + [int(c[-1]) + 1 for c in torch.tensor_split(torch.arange(Wr), lanes)]
-    return list(zip(bounds, bounds[1:]))
-
-
-class MAPPO(PopulationLearner):
+class MAPPO(LaneProcesses, PopulationLearner):
     """S replicas of (Mix-Greedy) MAPPO with their env (S x worlds worlds)."""
 
     def __init__(self, env_config: RelayConfig, tc: TrainConfig, lanes: int = 1, processes: bool = False,
@@ -135,6 +61,7 @@ class MAPPO(PopulationLearner):
         self._pool: ThreadPoolExecutor | None = None
         self._workers: LaneWorkers | None = None
         self._closed = False
+        self._full: RelayEnv | None = None  # an env of all worlds for checkpoints (lane processes)
         # worlds j0..j1-1 of every replica per rollout lane: all of them here unless lanes run in processes
         self.world_lanes = world_slices(Wr, lanes if self.processes else 1)
         self.lane = 0 if _worker is None else _worker[0]
@@ -177,7 +104,7 @@ class MAPPO(PopulationLearner):
         processes each lane steps its own worlds meanwhile."""
         if self._closed:
             raise RuntimeError("this learner's lane processes were closed (close()); build a new learner to train on")
-        tc, S, T, Wr = self.tc, self.S, self.T, self.Wr
+        tc, T, Wr = self.tc, self.T, self.Wr
         ro = self.ro
         t0 = time.perf_counter()
         eps = [tc.epsilon(self.env_steps + t * Wr) for t in range(T)]
@@ -441,164 +368,6 @@ class MAPPO(PopulationLearner):
         if not self.actor.shared:  # N actors of a replica see the same world-steps
             perm_a = perm_a.repeat_interleave(self.N, 0)
         return perm_c, perm_a
-
-    # ------------------------------------------------------------ lane processes
-    def _block_specs(self) -> list[tuple[str, tuple[int, ...], str]]:
-        """Every tensor the lanes share (lanes.SharedBlock): the rollout, the episode records, the
-        training batch, the parameters, and per worker its rows, gradients and env state."""
-        S, T, Wr, C, tc = self.S, self.T, self.Wr, self.n_critics, self.tc
-        specs = [(f"ro.{f}", tuple(t.shape), dtype_name(t.dtype)) for f, t in self.ro.fields().items()]
-        specs += [("done", tuple(self.done.shape), "bool"), ("ep_terms", tuple(self.ep_terms.shape), "float32")]
-        specs += [(f"ep.{k}", tuple(v.shape), "float32") for k, v in self.ep.items()]
-        Pa = self.actor.pop
-        Ba = self.ro.obs[..., 0].numel() // Pa
-        specs += [(f"batch.{f}", (Pa, Ba), "float32") for f in ("adv", "mask", "weight")]
-        specs += [("batch.state", (S, T * Wr, self.env.state_dim), "float32"),
-                  ("batch.ret", (S * C, T * Wr), "float32"), ("batch.v_old", (S * C, T * Wr), "float32"),
-                  ("cnt", (Pa,), "float32"), ("params", (sum(p.numel() for p in self._params),), "float32")]
-        rows_a, rows_c = -(-Ba // tc.minibatches), -(-T * Wr // tc.minibatches)  # the largest minibatch
-        for k in range(1, self.lanes):
-            j0, j1 = self.world_lanes[k]
-            specs += [(f"pa{k}", (Pa, rows_a), "int64"), (f"pc{k}", (S, rows_c), "int64"),
-                      (f"grad{k}", (sum(p.numel() for p in self._params),), "float32"),
-                      (f"has{k}", (len(self._params),), "bool")]
-            sizes = Layout(self.env_config, S * (j1 - j0)).sizes
-            specs += [(f"env{k}.{b}", (n,), {"f": "float32", "i": "int32", "b": "uint8"}[b]) for b, n in sizes.items()]
-        return specs
-
-    def _adopt_block(self, block: SharedBlock) -> None:
-        """Use the block's tensors for the rollout, the episode records and the training batch; a
-        worker's parameters become views of the block's (main writes them)."""
-        self._block = block
-        self.ro = Rollout(**{f: block[f"ro.{f}"] for f in self.ro.fields()})
-        self.done, self.ep_terms = block["done"], block["ep_terms"]
-        self.ep = {k: block[f"ep.{k}"] for k in self.ep}
-        self._grad_slots = {k: self._param_views(block[f"grad{k}"]) for k in range(1, self.lanes)}
-        if self.lane > 0:
-            for p, view in zip(self._params, self._param_views(block["params"])):
-                p.data = view
-        Pa, D = self.actor.pop, self.ro.obs.shape[-1]
-        self._shared_batch = Batch(
-            obs=self.ro.obs.view(Pa, -1, D), act=self.ro.act.view(Pa, -1, self.A), logp=self.ro.logp.view(Pa, -1),
-            adv=block["batch.adv"], mask=block["batch.mask"],
-            weight=block["batch.weight"] if self.tc.eps_correction == "mixture" else None,
-            state=block["batch.state"], ret=block["batch.ret"], v_old=block["batch.v_old"], explained=torch.zeros(self.S))
-
-    def _param_views(self, flat: torch.Tensor) -> list[torch.Tensor]:
-        views, off = [], 0
-        for p in self._params:
-            views.append(flat[off:off + p.numel()].view(p.shape))
-            off += p.numel()
-        return views
-
-    def _start_workers(self) -> None:
-        block = SharedBlock(self._block_specs())
-        self._adopt_block(block)
-        self._publish_params()
-        setup = {"env_config": self.env_config.to_dict(), "tc": self.tc.to_dict(), "lanes": self.lanes}
-        self._workers = LaneWorkers(self, self.lanes, setup, block)
-
-    def _publish_params(self) -> None:
-        """The parameters into the block, where the workers' networks read them."""
-        torch.cat([p.detach().reshape(-1) for p in self._params], out=self._block["params"])
-
-    def _share_batch(self, b: "Batch") -> "Batch":
-        """The training batch in the block's tensors (the rollout's fields are there already)."""
-        sb = self._shared_batch
-        for name in ("adv", "mask", "weight", "state", "ret", "v_old"):
-            x = getattr(b, name)
-            if x is not None:
-                getattr(sb, name).copy_(x)
-        return sb._replace(explained=b.explained)
-
-    def _lane_result(self, k: int) -> tuple[list[torch.Tensor | None], dict]:
-        """Worker k's part: its gradients (views of its slot, None where it had none) and diagnostics."""
-        reply = self._workers.receive(k)
-        has = self._block[f"has{k}"].tolist()
-        grads = [view if h else None for view, h in zip(self._grad_slots[k], has)]
-        diag = {name: torch.tensor(vals, dtype=torch.float32).view(shape) for name, (shape, vals) in reply["diag"].items()}
-        return grads, diag
-
-    def lane_command(self, cmd: str, msg: dict) -> dict:
-        """A worker's answer to main's command (lanes.worker_main)."""
-        if cmd == "collect":
-            with torch.no_grad():
-                return {"env_s": self._rollout(msg["eps"])}
-        if cmd == "grads":
-            k, block = self.lane, self._block
-            grads, diag = self._part_grads(self._shared_batch, block[f"pa{k}"][:, :msg["ma"]],
-                                           block[f"pc{k}"][:, :msg["mc"]], block["cnt"], msg["n_c"], False)
-            for view, g in zip(self._grad_slots[k], grads):
-                if g is not None:
-                    view.copy_(g)
-            block[f"has{k}"].copy_(torch.tensor([g is not None for g in grads]))
-            return {"diag": {name: [list(v.shape), v.reshape(-1).tolist()] for name, v in diag.items()}}
-        if cmd in ("save_env", "load_env"):
-            slot = self._env_slot(self.lane)
-            for name, v in self.env.world_regions().items():
-                if cmd == "save_env":
-                    slot[name].copy_(v)
-                else:
-                    v.copy_(slot[name])
-            return {}
-        raise ValueError(f"unknown lane command {cmd!r}")
-
-    def _env_slot(self, k: int) -> dict[str, torch.Tensor]:
-        """Worker k's env regions in the block, (S x its worlds, ...) views by name."""
-        j0, j1 = self.world_lanes[k]
-        layout = Layout(self.env_config, self.S * (j1 - j0))
-        bufs = {b: self._block[f"env{k}.{b}"] for b in layout.sizes}
-        return {name: region_view(layout, bufs, name) for name in layout.regions}
-
-    def _env_state(self) -> dict:
-        """The env's state dict, as one env of all S x Wr worlds would hold it (the lanes' worlds
-        gathered region by region), so a checkpoint resumes with any number of lanes."""
-        if self._workers is None:
-            return self.env.state_dict()
-        self._workers.call_all({"cmd": "save_env"})
-        full = self._full_env()
-        for name, v in full.world_regions().items():
-            whole = v.view(self.S, self.Wr, *v.shape[1:])
-            for k, (j0, j1) in enumerate(self.world_lanes):
-                part = self.env.world_regions()[name] if k == 0 else self._env_slot(k)[name]
-                whole[:, j0:j1].copy_(part.view(self.S, j1 - j0, *v.shape[1:]))
-        return full.state_dict()
-
-    def _load_env_state(self, state: dict) -> None:
-        if self._workers is None:
-            self.env.load_state_dict(state)
-            return
-        full = self._full_env()
-        full.load_state_dict(state)
-        for name, v in full.world_regions().items():
-            whole = v.view(self.S, self.Wr, *v.shape[1:])
-            for k, (j0, j1) in enumerate(self.world_lanes):
-                part = self.env.world_regions()[name] if k == 0 else self._env_slot(k)[name]
-                part.copy_(whole[:, j0:j1].reshape(part.shape))
-        self._workers.call_all({"cmd": "load_env"})
-
-    def _full_env(self) -> RelayEnv:
-        """An env of all S x Wr worlds, never stepped: the layout that checkpoints hold."""
-        if getattr(self, "_full", None) is None:
-            self._full = RelayEnv(self.env_config, self.S * self.Wr, seed=self.tc.seed_list)
-        return self._full
-
-    @property
-    def own_world_share(self) -> float:
-        """The share of the worlds this process steps in the rollout (1 but with lane processes)."""
-        j0, j1 = self.world_lanes[self.lane]
-        return (j1 - j0) / self.Wr
-
-    def worker_cpu_seconds(self) -> float:
-        return 0.0 if self._workers is None else self._workers.cpu_seconds()
-
-    def close(self) -> None:
-        """Stop the lane processes; the learner cannot iterate afterwards (it holds only its own
-        worlds), but its networks, state dict and checkpoints stay usable."""
-        if self._workers is not None:
-            self._workers.close()
-            self._workers = None
-            self._closed = True
 
     # ---------------------------------------------------------------- metrics
     def iterate(self) -> dict[str, torch.Tensor]:
