@@ -13,29 +13,16 @@ worlds x 64 steps x 5 epochs x 4 minibatches). Run it from a directory outside b
 """
 import collections
 import csv
-import os
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-BIG = ["worlds=1024", "rollout_steps=64", "epochs=5", "minibatches=4"]
-SETTINGS = {"mappo": ("mappo", []), "mappo-1024": ("mappo", BIG), "mixgreedy": ("mixgreedy", []),
-            "mixgreedy-1024": ("mixgreedy", BIG)}
+from speed_rounds import SETTINGS as ALL_SETTINGS, speed  # beside this script (docs/examples)
+
+SETTINGS = {k: v for k, v in ALL_SETTINGS.items() if k.startswith(("mappo", "mixgreedy"))}
 # configuration: (old checkout?, threads, extra train fields)
 CONFIGS = {"old": (True, 1, []), "threads": (False, 2, ["lanes_in=threads"]), "processes": (False, 2, [])}
-
-
-def speed(checkout: Path | None, algo: str, threads: int, fields: list[str]) -> int:
-    env = dict(os.environ)
-    env.pop("PYTHONPATH", None)  # this checkout: the installed (editable) package
-    if checkout is not None:
-        env["PYTHONPATH"] = str(checkout)
-    out = subprocess.run([sys.executable, str(HERE / "train_speed.py"), algo, str(threads), *fields], env=env,
-                         capture_output=True, text=True, check=True).stdout
-    return int(out.split()[-1])
 
 
 def table(paths: list[str]) -> None:
