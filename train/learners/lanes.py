@@ -16,8 +16,8 @@ lane 0 and starts L - 1 workers (`python -m tirelay.train.learners.lanes`):
 - Update: each minibatch's rows are split in L parts as for thread lanes (`MAPPO._minibatch_grads`);
   worker k computes part k into its gradient slot, main sums the parts in part order: the same
   bits as thread lanes (tests/test_train_lane_processes.py).
-- Messages: one JSON line each way per command (`collect`, `grads`, `save_env`, `load_env`,
-  `close`) over the worker's stdin and a private copy of its stdout. A worker ignores Ctrl-C (its
+- Messages: one JSON line each way per command (`collect`, `grads`, `save_env`, `load_env`) over
+  the worker's stdin and a private copy of its stdout; closing its stdin stops it. A worker ignores Ctrl-C (its
   own session; main stops at an iteration boundary and checkpoints) and exits when main's end of
   the pipe closes, so no worker outlives its learner. A worker's error comes back as its traceback,
   raised in main as `LaneError`.
@@ -115,7 +115,6 @@ class _Worker:
                                      stdout=subprocess.PIPE, env=env, start_new_session=True)
         self._pending = b""  # what has been read of the reply pipe past the last full line
         self.cpu_s = 0.0  # CPU seconds the worker has used, as of its last reply
-        self.busy_s = 0.0  # wall seconds it spent on commands
         self.send(setup)
 
     def send(self, msg: dict) -> None:
@@ -145,13 +144,12 @@ class _Worker:
         if not reply.get("ok"):
             raise LaneError(f"update lane {self.lane} (process {self.proc.pid}) failed:\n{reply.get('error')}")
         self.cpu_s = float(reply.get("cpu_s", self.cpu_s))
-        self.busy_s += float(reply.get("busy_s", 0.0))
         return reply
 
     def _exited(self) -> str:
         code = self.proc.wait(timeout=5) if self.proc.poll() is None else self.proc.returncode
         return (f"update lane {self.lane} (process {self.proc.pid}) exited with status {code}; "
-                "its messages, if any, are above (run with --threads 1 to train without lane processes)")
+                "its messages, if any, are above (--set lanes_in=threads keeps the lanes in this process)")
 
 
 def _stop(workers: list[_Worker], block: SharedBlock) -> None:
@@ -235,13 +233,7 @@ def worker_main() -> None:
                 lane = _build_lane(msg)
                 reply()
                 continue
-            cmd = msg["cmd"]
-            if cmd == "close":
-                reply()
-                break
-            t0 = time.perf_counter()
-            out = lane.lane_command(cmd, msg)
-            reply(busy_s=time.perf_counter() - t0, **out)
+            reply(**lane.lane_command(msg["cmd"], msg))
         except Exception:
             replies.write(json.dumps({"ok": False, "error": traceback.format_exc()}) + "\n")
 
