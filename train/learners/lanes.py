@@ -66,7 +66,6 @@ class SharedBlock:
             offsets.append(total)
             nbytes = _DTYPES[dt].itemsize * max(1, _numel(shape))
             total += -(-nbytes // _ALIGN) * _ALIGN
-        self.nbytes = total
         self.owner = path is None
         if path is None:
             folder = "/dev/shm" if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK) else None
@@ -165,11 +164,10 @@ def _stop(workers: list[_Worker], block: SharedBlock) -> None:
         except subprocess.TimeoutExpired:
             w.proc.kill()
             w.proc.wait()
-        for f in (w.proc.stdout,):
-            try:
-                f.close()
-            except OSError:
-                pass
+        try:
+            w.proc.stdout.close()
+        except OSError:
+            pass
     block.unlink()
 
 
@@ -178,7 +176,6 @@ class LaneWorkers:
     sends them commands and collects their replies."""
 
     def __init__(self, owner, lanes: int, setup: dict, block: SharedBlock) -> None:
-        self.block = block
         self.workers: list[_Worker] = []
         try:
             for k in range(1, lanes):

@@ -14,6 +14,7 @@ The env's world w = s * Wr + j is world j of replica s (`tirelay.rng.world_seeds
 
 from __future__ import annotations
 
+import contextlib
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -60,7 +61,6 @@ class MAPPO(LaneProcesses, PopulationLearner):
         self.processes = bool(processes) and lanes > 1
         self._pool: ThreadPoolExecutor | None = None
         self._workers: LaneWorkers | None = None
-        self._closed = False
         self._full: RelayEnv | None = None  # an env of all worlds for checkpoints (lane processes)
         # worlds j0..j1-1 of every replica per rollout lane: all of them here unless lanes run in processes
         self.world_lanes = world_slices(Wr, lanes if self.processes else 1)
@@ -102,7 +102,7 @@ class MAPPO(LaneProcesses, PopulationLearner):
     def collect(self) -> None:
         """T steps of every world into the buffers (actions from π, a share ε replaced); with lane
         processes each lane steps its own worlds meanwhile."""
-        if self._closed:
+        if self.processes and self._workers is None:  # close() stopped them
             raise RuntimeError("this learner's lane processes were closed (close()); build a new learner to train on")
         tc, T, Wr = self.tc, self.T, self.Wr
         ro = self.ro
@@ -307,11 +307,10 @@ class MAPPO(LaneProcesses, PopulationLearner):
 
     def _part_grads(self, b: "Batch", mb_a: torch.Tensor, mb_c: torch.Tensor, cnt: torch.Tensor, n_c: int,
                     entropy: bool) -> tuple[list[torch.Tensor | None], dict]:
-        if self.processes:  # lane processes: no other thread of this process to wait for
+        # thread lanes: the forward in a few TorchScript calls, each without the GIL (scripted.py); lane
+        # processes have no other thread in their process to wait for
+        with contextlib.nullcontext() if self.processes else lanes_calls():
             loss, diag = self._loss(b, mb_a, mb_c, cnt, n_c, entropy)
-        else:
-            with lanes_calls():  # the forward in a few TorchScript calls, each without the GIL (scripted.py)
-                loss, diag = self._loss(b, mb_a, mb_c, cnt, n_c, entropy)
         return list(torch.autograd.grad(loss, self._params, allow_unused=True)), diag
 
     def _lane_pool(self) -> ThreadPoolExecutor:

@@ -191,4 +191,3 @@ class LaneProcesses:
         if self._workers is not None:
             self._workers.close()
             self._workers = None
-            self._closed = True

@@ -4,6 +4,7 @@ same tensors in shared memory)."""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -56,7 +57,7 @@ class Rollout:
         return Rollout(**cut, eps_t=self.eps_t)
 
     def fields(self) -> dict[str, torch.Tensor]:
-        return {f: getattr(self, f) for f in (*self.AGENT_FIELDS, *self.WORLD_FIELDS, "eps_t")}
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
     @classmethod
     def zeros(cls, S: int, N: int, T: int, Wr: int, D: int, Ds: int, A: int) -> "Rollout":
