@@ -13,7 +13,7 @@ from typing import List, Optional
 import torch
 from torch import nn
 
-from tirelay.train.networks.scripted import scripted
+from tirelay.train.networks.scripted import in_lanes, scripted
 
 LOG_2PI = math.log(2 * math.pi)
 
@@ -61,9 +61,63 @@ def pop_mlp(x: torch.Tensor, weights: List[torch.Tensor], biases: List[torch.Ten
         if first_bias is not None and k == 0:
             b = b + first_bias
         x = torch.baddbmm(b, x, weights[k])
-        if k < last:
-            x = torch.relu(x) if relu else torch.tanh(x)
+        if k < last:  # in place: the matmul's output is still in cache and nothing else reads it
+            x = torch.relu_(x) if relu else torch.tanh_(x)
     return x
+
+
+_tanh_backward = torch.ops.aten.tanh_backward.grad_input
+_threshold_backward = torch.ops.aten.threshold_backward.grad_input
+
+
+class _PopMLPGrad(torch.autograd.Function):
+    """`pop_mlp` with its backward written out: the same ops as autograd's nodes for baddbmm, tanh
+    and relu (so the same bits, tests/test_train_nets.py), but each activation's backward in place
+    on the incoming gradient, and a thin layer's weight gradient as (gᵀ h)ᵀ, which MKL computes
+    several times faster than hᵀ g with the same sums (`python docs/examples/mlp_backward.py`)."""
+
+    @staticmethod
+    def forward(ctx, x, first_bias, relu, n, *params):
+        weights, biases = params[:n], params[n:]
+        hs = [x]  # every layer's input
+        for k in range(n):
+            b = biases[k] if first_bias is None or k else biases[0] + first_bias
+            x = torch.baddbmm(b, x, weights[k])
+            if k < n - 1:
+                x = torch.relu_(x) if relu else torch.tanh_(x)
+                hs.append(x)
+        ctx.relu, ctx.n = relu, n
+        ctx.save_for_backward(*hs, *weights)
+        return x
+
+    @staticmethod
+    def backward(ctx, g):
+        n, need = ctx.n, ctx.needs_input_grad
+        saved = ctx.saved_tensors
+        hs, weights = saved[:n], saved[n:]
+        grad_w: list[torch.Tensor | None] = [None] * n
+        grad_b: list[torch.Tensor | None] = [None] * n
+        grad_x = grad_first = None
+        for k in range(n - 1, -1, -1):
+            h = hs[k]
+            if need[4 + k]:
+                if g.shape[2] < h.shape[2]:
+                    grad_w[k] = g.transpose(1, 2).bmm(h).transpose(1, 2)
+                else:
+                    grad_w[k] = h.transpose(1, 2).bmm(g)
+            if need[4 + n + k]:
+                grad_b[k] = g.sum(1, keepdim=True)
+            if k == 0:
+                grad_first = g if need[1] else None
+                if not need[0]:
+                    break
+            # a one-wide layer's input gradient is an outer product: the matmul's one product per entry
+            g = g * weights[k].transpose(1, 2) if g.shape[2] == 1 else g.bmm(weights[k].transpose(1, 2))
+            if k > 0:
+                g = _threshold_backward(g, h, 0, grad_input=g) if ctx.relu else _tanh_backward(g, h, grad_input=g)
+            else:
+                grad_x = g
+        return (grad_x, grad_first, None, None, *grad_w, *grad_b)
 
 
 class Rows:
@@ -129,7 +183,10 @@ class PopMLP(nn.Module):
 
     def forward(self, x: torch.Tensor, first_bias: torch.Tensor | None = None) -> torch.Tensor:
         """x: (P, B, in) -> (P, B, out). `first_bias` (P, B, hidden) is added to the first layer."""
-        return pop_mlp(x, list(self.weights), list(self.biases), first_bias, self.relu)
+        weights, biases = list(self.weights), list(self.biases)
+        if in_lanes() or not torch.is_grad_enabled():  # an update lane's TorchScript, or no backward
+            return pop_mlp(x, weights, biases, first_bias, self.relu)
+        return _PopMLPGrad.apply(x, first_bias, self.relu, len(weights), *weights, *biases)
 
 
 class GaussianPolicy(nn.Module):

@@ -66,7 +66,7 @@ class Scripted:
             return self._compiled
 
     def __call__(self, *args):
-        if not getattr(_lanes, "on", False):
+        if not in_lanes():
             return self.python(*args)
         fn = self._compiled or self._compile()
         if fn is self.python:
@@ -77,6 +77,11 @@ class Scripted:
             return fn(*args)
         finally:
             torch._C._set_graph_executor_optimize(before)
+
+
+def in_lanes() -> bool:
+    """This thread is inside `lanes_calls()` (an update lane on a thread)."""
+    return getattr(_lanes, "on", False)
 
 
 @contextlib.contextmanager

@@ -1,0 +1,75 @@
+"""PopMLP's written-out backward against autograd's (docs/training.md, "The MLP's backward written
+out"): one lane's part of the default recipe (forward, losses, backward) both ways, alternated in one
+process on one torch thread; then the weight gradient of a thin layer both ways round, hᵀ g and
+(gᵀ h)ᵀ, with the bits compared. Run it twice: the machine's speed drifts.
+
+    python docs/examples/mlp_backward.py
+"""
+import statistics
+import time
+
+import torch
+
+from tirelay import RelayConfig
+from tirelay.train.allocator import keep_freed_memory
+from tirelay.train.config import TrainConfig
+from tirelay.train.learners.mappo import MAPPO
+from tirelay.train.networks import nets
+
+torch.set_num_threads(1)
+keep_freed_memory()
+written_out = nets.PopMLP.forward
+
+
+def autograd_forward(self, x, first_bias=None):
+    """The forward before the written-out backward: autograd's nodes, activations out of place."""
+    x_, last = x, len(self.weights) - 1
+    for k, (w, b) in enumerate(zip(self.weights, self.biases)):
+        x_ = torch.baddbmm(b if first_bias is None or k else b + first_bias, x_, w)
+        if k < last:
+            x_ = torch.relu(x_) if self.relu else torch.tanh(x_)
+    return x_
+
+
+tc = TrainConfig.from_dict({"algo": "mappo", "seeds": 1})
+learner = MAPPO(RelayConfig(), tc)
+learner.iterate()
+learner.collect()
+with torch.no_grad():
+    batch = learner._training_batch()
+perm_c, perm_a = learner._permutations(batch.obs.shape[1], batch.state.shape[1])
+m = perm_c.shape[1] // tc.minibatches // 2  # one of two lanes' parts of a minibatch
+cnt = torch.full((perm_a.shape[0],), float(2 * m))
+
+
+def part() -> list[torch.Tensor]:
+    return learner._part_grads(batch, perm_a[:, :m], perm_c[:, :m], cnt, 2 * m, True)[0]
+
+
+times = {"autograd": [], "written out": []}
+grads = {}
+for _ in range(30):
+    for name, forward in (("autograd", autograd_forward), ("written out", written_out)):
+        nets.PopMLP.forward = forward
+        grads[name] = part()
+        t0 = time.perf_counter()
+        for _ in range(5):
+            part()
+        times[name].append((time.perf_counter() - t0) / 5 * 1e3)
+same = all(torch.equal(a, b) for a, b in zip(grads["autograd"], grads["written out"]) if a is not None)
+print(f"a part of {m} rows a member: " + ", ".join(f"{k} {statistics.median(v):.2f} ms" for k, v in times.items())
+      + f" (medians of 30); gradients the same bits: {same}")
+
+for P, B, i, o in ((3, m, 64, 3), (1, m, 64, 1), (3, m, 64, 64)):
+    h, g = torch.randn(P, B, i), torch.randn(P, B, o)
+    ways = {"h^T g": lambda: h.transpose(1, 2).bmm(g), "(g^T h)^T": lambda: g.transpose(1, 2).bmm(h).transpose(1, 2)}
+    res = {}
+    for name, fn in ways.items():
+        fn()
+        t0 = time.perf_counter()
+        for _ in range(200):
+            out = fn()
+        res[name] = ((time.perf_counter() - t0) / 200 * 1e6, out)
+    equal = torch.equal(res["h^T g"][1], res["(g^T h)^T"][1])
+    print(f"weight gradient ({P}, {B}, {i}) -> {o}: " + ", ".join(f"{k} {v[0]:.0f} us" for k, v in res.items())
+          + f"; the same bits: {equal}")
