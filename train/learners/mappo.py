@@ -268,13 +268,16 @@ class MAPPO(LaneProcesses, PopulationLearner):
                 "clip_frac": clip_frac}
         return loss + value_loss.sum(), diag
 
-    def _minibatch_grads(self, b: "Batch", mb_a: torch.Tensor, mb_c: torch.Tensor) -> dict:
-        """The minibatch's gradients into the parameters' .grad (cleared before), and its diagnostics.
+    def _minibatch_grads(self, b: "Batch", mb_a: torch.Tensor, mb_c: torch.Tensor, cnt: torch.Tensor | None = None
+                         ) -> dict:
+        """The minibatch's gradients into the parameters' .grad (cleared before), and its diagnostics;
+        `cnt` (P_a,): its alive actor samples (`_alive_counts`), counted here when not given.
 
         With lanes > 1 its rows are split into `lanes` parts whose gradients are computed at once
         on as many threads (one torch thread each, no fork and join per op) and summed in part order:
         the same loss, summed in another order, and the same bits from run to run."""
-        cnt, n_c = take(b.mask, mb_a).sum(1).clamp_min(1.0), mb_c.shape[1]
+        cnt = self._alive_counts(b, [mb_a])[0] if cnt is None else cnt
+        n_c = mb_c.shape[1]
         if self.lanes == 1:
             loss, diag = self._loss(b, mb_a, mb_c, cnt, n_c, entropy=True)
             loss.backward()
@@ -335,10 +338,11 @@ class MAPPO(LaneProcesses, PopulationLearner):
         n_mb = 0
         for _ in range(tc.epochs):
             perm_c, perm_a = self._permutations(b.obs.shape[1], b.state.shape[1])
-            for mb_c, mb_a in zip(torch.tensor_split(perm_c, tc.minibatches, dim=1),
-                                  torch.tensor_split(perm_a, tc.minibatches, dim=1)):
+            mbs_a = torch.tensor_split(perm_a, tc.minibatches, dim=1)
+            for mb_c, mb_a, cnt in zip(torch.tensor_split(perm_c, tc.minibatches, dim=1), mbs_a,
+                                       self._alive_counts(b, mbs_a)):
                 self.opt.zero_grad(set_to_none=True)
-                diag = self._minibatch_grads(b, mb_a, mb_c)
+                diag = self._minibatch_grads(b, mb_a, mb_c, cnt)
                 # per member, as nets.clip_grad_norm_per_member, on the flat gradients
                 diag["actor_grad_norm"] = self.opt.clip_group(0, tc.max_grad_norm)
                 diag["critic_grad_norm"] = self.opt.clip_group(1, tc.max_grad_norm)
@@ -355,6 +359,12 @@ class MAPPO(LaneProcesses, PopulationLearner):
         out["eps"] = self.ro.eps_t[-1].expand(self.S).clone()
         self.timings["update"] += time.perf_counter() - t0
         return out
+
+    def _alive_counts(self, b: "Batch", mbs_a: list[torch.Tensor] | tuple[torch.Tensor, ...]) -> list[torch.Tensor]:
+        """(P_a,) alive actor samples of each minibatch (at least 1), one gather for all of them: the
+        counts are whole numbers, so they are the same bits however the mask's entries are summed."""
+        alive = take(b.mask, torch.cat(list(mbs_a), 1))
+        return [part.sum(1).clamp_min(1.0) for part in torch.split(alive, [mb.shape[1] for mb in mbs_a], 1)]
 
     def _permutations(self, Ba: int, Bc: int) -> tuple[torch.Tensor, torch.Tensor]:
         """Per-replica shuffles (each from the replica's generator): critic (S, Bc), actors (P_a, Ba)."""
