@@ -39,8 +39,8 @@ import weakref
 import torch
 
 _ALIGN = 64  # bytes: every tensor of the block starts on a cache line
-_DTYPES = {"float32": torch.float32, "float64": torch.float64, "int64": torch.int64, "bool": torch.bool,
-           "uint8": torch.uint8, "int32": torch.int32}
+_DTYPES = {"float32": torch.float32, "int64": torch.int64, "bool": torch.bool, "uint8": torch.uint8,
+           "int32": torch.int32}
 STARTUP_TIMEOUT_S = 600.0  # a worker compiles nothing when main's kernels are cached, but may on a cold cache
 
 

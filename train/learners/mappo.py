@@ -206,7 +206,7 @@ class MAPPO(LaneProcesses, PopulationLearner):
         """Values, GAE, ValueNorm and advantage normalisation: the data the PPO epochs read."""
         tc, S, N, T, Wr, C = self.tc, self.S, self.N, self.T, self.Wr, self.n_critics
         ro = self.ro
-        values = self._values(ro.state) if self._workers is None else self._lane_values()  # (S, C, T+1, Wr)
+        values = self._values(ro.state)  # (S, C, T+1, Wr)
         final_values = torch.zeros(S, C, T, Wr)
         ts = ro.truncated.any(2).any(0).nonzero()[:, 0]  # steps where some world was truncated
         if len(ts):
@@ -343,19 +343,12 @@ class MAPPO(LaneProcesses, PopulationLearner):
                                        self._alive_counts(b, mbs_a)):
                 self.opt.zero_grad(set_to_none=True)
                 diag = self._minibatch_grads(b, mb_a, mb_c, cnt)
-                critic_elsewhere = self._send_critic_step(tc.max_grad_norm)  # lane processes: worker 1's
                 # per member, as nets.clip_grad_norm_per_member, on the flat gradients
                 diag["actor_grad_norm"] = self.opt.clip_group(0, tc.max_grad_norm)
-                if not critic_elsewhere:
-                    diag["critic_grad_norm"] = self.opt.clip_group(1, tc.max_grad_norm)
-                if critic_elsewhere:
-                    self.opt.step(groups=[0])
-                else:
-                    self.opt.step()
+                diag["critic_grad_norm"] = self.opt.clip_group(1, tc.max_grad_norm)
+                self.opt.step()
                 if self._workers is not None:
                     self._publish_params()
-                if critic_elsewhere:
-                    diag["critic_grad_norm"] = self._critic_step_result()
                 for k, v in diag.items():
                     sums[k] = sums[k] + v if k in sums else v.clone()
                 n_mb += 1

@@ -9,7 +9,6 @@ import torch
 from tirelay.env import RelayEnv, region_view
 from tirelay.kernels.layout import Layout
 from tirelay.train.learners.lanes import LaneWorkers, SharedBlock, dtype_name
-from tirelay.train.learners.optim import _FlatGroup
 from tirelay.train.learners.ppo_data import Batch, Rollout
 
 # worlds per replica below which `make_learner` keeps the lanes on threads: with fewer rows per call,
@@ -44,13 +43,7 @@ class LaneProcesses:
         specs += [(f"batch.{f}", (Pa, Ba), "float32") for f in ("adv", "mask", "weight")]
         specs += [("batch.state", (S, T * Wr, self.env.state_dim), "float32"),
                   ("batch.ret", (S * C, T * Wr), "float32"), ("batch.v_old", (S * C, T * Wr), "float32"),
-                  ("cnt", (Pa,), "float32"), ("params", (sum(p.numel() for p in self._actor_params),), "float32"),
-                  ("critic_norm", (self.critic.pop,), "float32")]
-        # the rollout's values, each lane's worlds from its lane, and ValueNorm's statistics (main updates them)
-        specs += [("values", (S, C, T + 1, Wr), "float32")]
-        specs += [(f"value_norm.{name}", (self.critic.pop,), "float64") for name in self.value_norm.state_dict()]
-        # the critic's Adam buffers: worker 1 clips and steps the critic while main steps the actors
-        specs += [(f"opt1.{name}", shape, "float32") for name, shape in self.opt.flat_group(1).buffer_shapes().items()]
+                  ("cnt", (Pa,), "float32"), ("params", (sum(p.numel() for p in self._params),), "float32")]
         rows_a, rows_c = -(-Ba // tc.minibatches), -(-T * Wr // tc.minibatches)  # the largest minibatch
         for k in range(1, self.lanes):
             j0, j1 = self.world_lanes[k]
@@ -68,13 +61,10 @@ class LaneProcesses:
         self.ro = Rollout(**{f: block[f"ro.{f}"] for f in self.ro.fields()})
         self.done, self.ep_terms = block["done"], block["ep_terms"]
         self.ep = {k: block[f"ep.{k}"] for k in self.ep}
-        self._grad_slots = {k: self._param_views(block[f"grad{k}"], self._params) for k in range(1, self.lanes)}
-        self.value_norm.share({name: block[f"value_norm.{name}"] for name in self.value_norm.state_dict()},
-                              copy=self.lane == 0)
-        if self.lane > 0:  # the actors' parameters as main publishes them, the critic's where Adam keeps them
-            for p, view in zip(self._actor_params, self._param_views(block["params"], self._actor_params)):
+        self._grad_slots = {k: self._param_views(block[f"grad{k}"]) for k in range(1, self.lanes)}
+        if self.lane > 0:
+            for p, view in zip(self._params, self._param_views(block["params"])):
                 p.data = view
-            self._critic_adam = _FlatGroup(list(self.critic.parameters()), self._critic_buffers())
         Pa, D = self.actor.pop, self.ro.obs.shape[-1]
         self._shared_batch = Batch(
             obs=self.ro.obs.view(Pa, -1, D), act=self.ro.act.view(Pa, -1, self.A), logp=self.ro.logp.view(Pa, -1),
@@ -83,16 +73,9 @@ class LaneProcesses:
             state=block["batch.state"], ret=block["batch.ret"], v_old=block["batch.v_old"],
             explained=torch.zeros(self.S))
 
-    @property
-    def _actor_params(self) -> list[torch.Tensor]:
-        return self._params[:len(self._params) - len(list(self.critic.parameters()))]
-
-    def _critic_buffers(self) -> dict[str, torch.Tensor]:
-        return {name: self._block[f"opt1.{name}"] for name in _FlatGroup.BUFFERS}
-
-    def _param_views(self, flat: torch.Tensor, params: list[torch.Tensor]) -> list[torch.Tensor]:
+    def _param_views(self, flat: torch.Tensor) -> list[torch.Tensor]:
         views, off = [], 0
-        for p in params:
+        for p in self._params:
             views.append(flat[off:off + p.numel()].view(p.shape))
             off += p.numel()
         return views
@@ -100,43 +83,13 @@ class LaneProcesses:
     def _start_workers(self) -> None:
         block = SharedBlock(self._block_specs())
         self._adopt_block(block)
-        self.opt.move_group(1, self._critic_buffers())  # the critic's parameters now live in the block
         self._publish_params()
         setup = {"env_config": self.env_config.to_dict(), "tc": self.tc.to_dict(), "lanes": self.lanes}
         self._workers = LaneWorkers(self, self.lanes, setup, block)
 
     def _publish_params(self) -> None:
-        """The actors' parameters into the block, where the workers' networks read them (the critic's
-        live there: `_start_workers`)."""
-        torch.cat([p.detach().reshape(-1) for p in self._actor_params], out=self._block["params"])
-
-    def _send_critic_step(self, max_norm: float) -> bool:
-        """Have worker 1 clip and step the critic's parameters (their Adam buffers are in the block)
-        while main steps the actors'; False where the flat step does not apply (main steps both)."""
-        if self._workers is None or self.lanes < 2 or not self.opt.flat_step_applies(1):
-            return False
-        self.opt.state_in_buffers(1)
-        group = self.opt.param_groups[1]
-        self._workers.send(1, {"cmd": "critic_step", "lr": group["lr"], "betas": list(group["betas"]),
-                               "eps": group["eps"], "max_norm": max_norm})
-        return True
-
-    def _lane_values(self) -> torch.Tensor:
-        """The values (S, C, T+1, Wr) of the rollout's states, each lane's worlds computed by its lane
-        (one row's value does not depend on the rows beside it: `LANE_MIN_WORLDS`)."""
-        for k in range(1, len(self.world_lanes)):
-            self._workers.send(k, {"cmd": "values"})
-        j0, j1 = self.world_lanes[0]
-        values = self._block["values"]
-        values[..., j0:j1].copy_(self._values(self.ro.state[:, :, j0:j1]))
-        for k in range(1, len(self.world_lanes)):
-            self._workers.receive(k)
-        return values
-
-    def _critic_step_result(self) -> torch.Tensor:
-        """The (P_c,) critic gradient norms before clipping, once worker 1 has stepped."""
-        self._workers.receive(1)
-        return self._block["critic_norm"].clone()
+        """The parameters into the block, where the workers' networks read them."""
+        torch.cat([p.detach().reshape(-1) for p in self._params], out=self._block["params"])
 
     def _share_batch(self, b: "Batch") -> "Batch":
         """The training batch in the block's tensors (the rollout's fields are there already)."""
@@ -170,16 +123,6 @@ class LaneProcesses:
                     view.copy_(g)
             block[f"has{k}"].copy_(torch.tensor([g is not None for g in grads]))
             return {"diag": {name: [list(v.shape), v.reshape(-1).tolist()] for name, v in diag.items()}}
-        if cmd == "values":
-            j0, j1 = self.world_lanes[self.lane]
-            with torch.no_grad():
-                self._block["values"][..., j0:j1].copy_(self._values(self.ro.state[:, :, j0:j1]))
-            return {}
-        if cmd == "critic_step":  # main's FlatAdam.clip_group(1) and step of group 1, on the same buffers
-            self._block["critic_norm"].copy_(self._critic_adam.clip(msg["max_norm"]))
-            with torch.no_grad():
-                self._critic_adam.adam_step(msg["lr"], *msg["betas"], msg["eps"])
-            return {}
         if cmd in ("save_env", "load_env"):
             slot = self._env_slot(self.lane)
             for name, v in self.env.world_regions().items():

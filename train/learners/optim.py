@@ -30,33 +30,24 @@ class _FlatGroup:
     """One parameter group's buffers: parameters, gradients, moments and step counts, with
     every parameter's slice of them as a view of its shape."""
 
-    BUFFERS = ("data", "grad", "exp_avg", "exp_avg_sq", "steps")
-
-    def __init__(self, params: list[torch.nn.Parameter], buffers: dict[str, torch.Tensor] | None = None) -> None:
-        """`buffers`: another process's buffers of the same parameters (shared memory, as `move_to` put
-        them there), which hold the values: the parameters become views of them, nothing is copied."""
+    def __init__(self, params: list[torch.nn.Parameter]) -> None:
         self.params = params
         self.sizes = [p.numel() for p in params]
         self.offsets = [0]
         for n in self.sizes:
             self.offsets.append(self.offsets[-1] + n)
         total = self.offsets[-1]
-        if buffers is None:
-            self.data = torch.empty(total, dtype=params[0].dtype)
-            with torch.no_grad():
-                for p, view in zip(params, self.views(self.data)):
-                    view.copy_(p)
-            self.grad = torch.zeros(total, dtype=params[0].dtype)
-            self.exp_avg = torch.zeros(total, dtype=params[0].dtype)
-            self.exp_avg_sq = torch.zeros(total, dtype=params[0].dtype)
-            self.steps = torch.zeros(len(params), dtype=torch.float32)  # torch's per-parameter step counts
-        else:
-            for name in self.BUFFERS:
-                setattr(self, name, buffers[name])
-        for p, view in zip(params, self.views(self.data)):
-            p.data = view  # the module's parameter now lives in the flat buffer
+        self.data = torch.empty(total, dtype=params[0].dtype)
+        with torch.no_grad():
+            for p, view in zip(params, self.views(self.data)):
+                view.copy_(p)
+                p.data = view  # the module's parameter now lives in the flat buffer
+        self.grad = torch.zeros(total, dtype=params[0].dtype)
         self.grad_views = self.views(self.grad)
+        self.exp_avg = torch.zeros(total, dtype=params[0].dtype)
+        self.exp_avg_sq = torch.zeros(total, dtype=params[0].dtype)
         self._moment_views = list(zip(self.views(self.exp_avg), self.views(self.exp_avg_sq)))
+        self.steps = torch.zeros(len(params), dtype=torch.float32)  # torch's per-parameter step counts
         self.has_state = False  # the optimiser's state of every parameter is its views of these buffers
         self.uneven = False  # some parameters were stepped more often than others (a step skipped some)
         # (P,) members of every parameter (its leading dim) when they agree: per-member clipping
@@ -66,48 +57,6 @@ class _FlatGroup:
         if self.members:
             self.member_of = torch.cat([torch.arange(self.members).repeat_interleave(n // self.members)
                                         for n in self.sizes])
-
-    def buffer_shapes(self) -> dict[str, tuple[int, ...]]:
-        """Each buffer's shape (float32 or the parameters' dtype), for a copy of them elsewhere."""
-        return {name: tuple(getattr(self, name).shape) for name in self.BUFFERS}
-
-    def move_to(self, buffers: dict[str, torch.Tensor]) -> None:
-        """Use `buffers` (e.g. views of a shared-memory block, shapes as `buffer_shapes`) from now on:
-        the current values copied in, every parameter, gradient and moment a view of them."""
-        with torch.no_grad():
-            for name in self.BUFFERS:
-                buffers[name].copy_(getattr(self, name))
-                setattr(self, name, buffers[name])
-            for p, view in zip(self.params, self.views(self.data)):
-                p.data = view
-        self.grad_views = self.views(self.grad)
-        for p in self.params:
-            p.grad = None
-        self._moment_views = list(zip(self.views(self.exp_avg), self.views(self.exp_avg_sq)))
-
-    def clip(self, max_norm: float) -> torch.Tensor:
-        """`clip_grad_norm_per_member` on the flat gradient (every gradient in it): (P,) norms before."""
-        P = self.members
-        sums = [sq.view(P, -1).sum(1) for sq in self.grad.pow(2).split(self.sizes)]  # per parameter, in order
-        norm = torch.stack(sums).sum(0).sqrt()
-        scale = (max_norm / (norm + 1e-6)).clamp(max=1.0)
-        self.grad.mul_(scale.index_select(0, self.member_of))
-        return norm
-
-    def adam_step(self, lr: float, beta1: float, beta2: float, eps: float) -> None:
-        """One Adam step on the buffers: torch's foreach ops, in its order, each on the whole buffer."""
-        self.steps.add_(torch.tensor(1.0), alpha=1.0)
-        n = self.steps[0].item()  # the float32 count, as torch's .item() reads it
-        step_size = (lr / (1 - beta1 ** n)) * -1
-        bias_correction2_sqrt = (1 - beta2 ** n) ** 0.5
-        g = self.grad
-        self.exp_avg.lerp_(g, 1 - beta1)
-        self.exp_avg_sq.mul_(beta2)
-        self.exp_avg_sq.addcmul_(g, g, value=1 - beta2)
-        denom = self.exp_avg_sq.sqrt()
-        denom.div_(bias_correction2_sqrt)
-        denom.add_(eps)
-        self.data.addcdiv_(self.exp_avg, denom, value=step_size)
 
     def views(self, flat: torch.Tensor) -> list[torch.Tensor]:
         return [flat[a:b].view(p.shape) for p, a, b in zip(self.params, self.offsets, self.offsets[1:])]
@@ -194,57 +143,48 @@ class FlatAdam(torch.optim.Adam):
         params = self.param_groups[index]["params"]
         if flat is None or not flat.members or not flat.gather_grads():
             return clip_grad_norm_per_member(params, max_norm)
-        return flat.clip(max_norm)
+        P = flat.members
+        sums = [sq.view(P, -1).sum(1) for sq in flat.grad.pow(2).split(flat.sizes)]  # per parameter, in order
+        norm = torch.stack(sums).sum(0).sqrt()
+        scale = (max_norm / (norm + 1e-6)).clamp(max=1.0)
+        flat.grad.mul_(scale.index_select(0, flat.member_of))
+        return norm
 
-    def step(self, closure=None, groups: list[int] | None = None):
-        """Adam's step of every group, or of the groups listed."""
+    def step(self, closure=None):
         if closure is not None:  # torch's semantics for a closure
             return super().step(closure)
         for index, flat in enumerate(self._flat):
-            if groups is not None and index not in groups:
-                continue
             # torch's own step where the flat one does not apply; parameters stepped different numbers
             # of times (after a step that skipped some) need per-parameter bias corrections: torch's too
-            if not self.flat_step_applies(index):
+            if flat is None or flat.uneven or not flat.gather_grads() or not self._lean(index):
                 self._torch_step(index)
             else:
                 with torch.no_grad():
                     self._flat_step(index)
         return None
 
-    def flat_step_applies(self, index: int) -> bool:
-        """Group `index` steps (and clips) on its flat buffers now: every gradient there, the lean path,
-        the same step count for every parameter, per-member clipping possible."""
-        flat = self._flat[index]
-        return (flat is not None and bool(flat.members) and not flat.uneven and flat.gather_grads()
-                and self._lean(index))
-
-    def flat_group(self, index: int) -> "_FlatGroup | None":
-        return self._flat[index]
-
-    def state_in_buffers(self, index: int) -> None:
-        """Group `index`'s optimiser state as views of its buffers (torch's lazy zeros before the first
-        step): where the step is taken on the buffers by someone else (MAPPO's lane processes)."""
-        flat = self._flat[index]
-        if not flat.has_state:
+    def _flat_step(self, index: int) -> None:
+        """One Adam step of group `index`: torch's foreach ops, in its order, each on the whole buffer."""
+        flat, group = self._flat[index], self.param_groups[index]
+        if not flat.has_state:  # first step: torch's lazy zeros, as views of the buffers
             for k, p in enumerate(flat.params):
                 if self.state[p].get("exp_avg") is None:
                     self.state[p] = flat.state_for(k)
             flat.has_state = True
-
-    def _flat_step(self, index: int) -> None:
-        """One Adam step of group `index` on its buffers (`_FlatGroup.adam_step`)."""
-        group = self.param_groups[index]
-        self.state_in_buffers(index)
-        self._flat[index].adam_step(group["lr"], *group["betas"], group["eps"])
-
-    def move_group(self, index: int, buffers: dict[str, torch.Tensor]) -> None:
-        """Group `index`'s buffers into `buffers` (`_FlatGroup.move_to`), its state's views with them."""
-        flat = self._flat[index]
-        flat.move_to(buffers)
-        for k, p in enumerate(flat.params):
-            if self.state[p].get("exp_avg") is not None:
-                self.state[p] = {**self.state[p], **flat.state_for(k)}
+        beta1, beta2 = group["betas"]
+        lr, eps = group["lr"], group["eps"]
+        flat.steps.add_(torch.tensor(1.0), alpha=1.0)
+        n = flat.steps[0].item()  # the float32 count, as torch's .item() reads it
+        step_size = (lr / (1 - beta1 ** n)) * -1
+        bias_correction2_sqrt = (1 - beta2 ** n) ** 0.5
+        g = flat.grad
+        flat.exp_avg.lerp_(g, 1 - beta1)
+        flat.exp_avg_sq.mul_(beta2)
+        flat.exp_avg_sq.addcmul_(g, g, value=1 - beta2)
+        denom = flat.exp_avg_sq.sqrt()
+        denom.div_(bias_correction2_sqrt)
+        denom.add_(eps)
+        flat.data.addcdiv_(flat.exp_avg, denom, value=step_size)
 
     def _torch_step(self, index: int) -> None:
         """torch's own step for one group (the other groups' gradients hidden from it)."""

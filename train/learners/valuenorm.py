@@ -48,14 +48,6 @@ class ValueNorm:
         shape = (-1,) + (1,) * (x.dim() - 1)
         return x * std.view(shape) + mean.view(shape)
 
-    def share(self, buffers: dict[str, torch.Tensor], copy: bool) -> None:
-        """Keep the statistics in `buffers` (named as in the state dict; shared memory: MAPPO's lane
-        processes), with the current values copied in when `copy`."""
-        for name, attr in (("mean", "mean_"), ("mean_sq", "mean_sq"), ("debias", "debias")):
-            if copy:
-                buffers[name].copy_(getattr(self, attr))
-            setattr(self, attr, buffers[name])
-
     def state_dict(self) -> dict[str, torch.Tensor]:
         return {"mean": self.mean_.clone(), "mean_sq": self.mean_sq.clone(), "debias": self.debias.clone()}
 
