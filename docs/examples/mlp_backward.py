@@ -1,11 +1,16 @@
 """PopMLP's written-out backward against autograd's (docs/training.md, "The MLP's backward written
 out"): one lane's part of the default recipe (forward, losses, backward) both ways, alternated in one
 process on one torch thread; then the weight gradient of a thin layer both ways round, hᵀ g and
-(gᵀ h)ᵀ, with the bits compared. Run it twice: the machine's speed drifts.
+(gᵀ h)ᵀ, with the bits compared. With `--profile`, torch's profiler's top ops over 10 parts each way;
+with `masac` or `maddpg`, whole iterations of that learner alternated instead. Run it twice: the
+machine's speed drifts.
 
     python docs/examples/mlp_backward.py
+    python docs/examples/mlp_backward.py --profile
+    python docs/examples/mlp_backward.py masac
 """
 import statistics
+import sys
 import time
 
 import torch
@@ -31,6 +36,24 @@ def autograd_forward(self, x, first_bias=None):
     return x_
 
 
+if len(sys.argv) > 1 and sys.argv[1] in ("masac", "maddpg"):
+    from tirelay.train.algos import make_learner
+
+    algo = sys.argv[1]
+    learner = make_learner(RelayConfig(), TrainConfig.from_dict({"algo": algo, "seeds": 1, "warmup_steps": 0}))
+    learner.iterate()
+    times = {"autograd": [], "written out": []}
+    for _ in range(15):
+        for name, forward in (("autograd", autograd_forward), ("written out", written_out)):
+            nets.PopMLP.forward = forward
+            t0 = time.perf_counter()
+            learner.iterate()
+            times[name].append((time.perf_counter() - t0) * 1e3)
+    med = {k: statistics.median(v) for k, v in times.items()}
+    print(f"{algo}, an iteration (32 env steps and updates): " + ", ".join(f"{k} {v:.1f} ms" for k, v in med.items())
+          + f" (medians of 15); autograd / written out {med['autograd'] / med['written out']:.3f}")
+    sys.exit()
+
 tc = TrainConfig.from_dict({"algo": "mappo", "seeds": 1})
 learner = MAPPO(RelayConfig(), tc)
 learner.iterate()
@@ -45,6 +68,20 @@ cnt = torch.full((perm_a.shape[0],), float(2 * m))
 def part() -> list[torch.Tensor]:
     return learner._part_grads(batch, perm_a[:, :m], perm_c[:, :m], cnt, 2 * m, True)[0]
 
+
+if "--profile" in sys.argv:
+    from torch.profiler import ProfilerActivity, profile
+
+    for name, forward in (("autograd", autograd_forward), ("written out", written_out)):
+        nets.PopMLP.forward = forward
+        for _ in range(3):
+            part()
+        with profile(activities=[ProfilerActivity.CPU]) as prof:
+            for _ in range(10):
+                part()
+        print(f"{name}, 10 parts:")
+        print(prof.key_averages().table(sort_by="self_cpu_time_total", row_limit=12))
+    sys.exit()
 
 times = {"autograd": [], "written out": []}
 grads = {}
