@@ -15,10 +15,10 @@ import time
 
 import torch
 
+from ab_setup import batch_after_rollout  # beside this script (docs/examples)
 from tirelay import RelayConfig
 from tirelay.train.allocator import keep_freed_memory
 from tirelay.train.config import TrainConfig
-from tirelay.train.learners.mappo import MAPPO
 from tirelay.train.networks import nets
 
 torch.set_num_threads(1)
@@ -55,12 +55,7 @@ if len(sys.argv) > 1 and sys.argv[1] in ("masac", "maddpg"):
     sys.exit()
 
 tc = TrainConfig.from_dict({"algo": "mappo", "seeds": 1})
-learner = MAPPO(RelayConfig(), tc)
-learner.iterate()
-learner.collect()
-with torch.no_grad():
-    batch = learner._training_batch()
-perm_c, perm_a = learner._permutations(batch.obs.shape[1], batch.state.shape[1])
+learner, batch, perm_a, perm_c = batch_after_rollout(tc)
 m = perm_c.shape[1] // tc.minibatches // 2  # one of two lanes' parts of a minibatch
 cnt = torch.full((perm_a.shape[0],), float(2 * m))
 

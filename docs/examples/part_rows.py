@@ -8,18 +8,12 @@ import time
 
 import torch
 
-from tirelay import RelayConfig
+from ab_setup import batch_after_rollout  # beside this script (docs/examples)
 from tirelay.train.config import TrainConfig
-from tirelay.train.learners.mappo import MAPPO
 
 torch.set_num_threads(1)
 tc = TrainConfig.from_dict({"algo": "mappo", "seeds": 1})
-learner = MAPPO(RelayConfig(), tc)
-learner.iterate()
-learner.collect()
-with torch.no_grad():
-    batch = learner._training_batch()
-perm_c, perm_a = learner._permutations(batch.obs.shape[1], batch.state.shape[1])
+learner, batch, perm_a, perm_c = batch_after_rollout(tc)
 rows = perm_c.shape[1] // tc.minibatches
 cnt = torch.full((perm_a.shape[0],), float(rows))
 for m in (rows // 16, rows // 8, rows // 4, rows // 2, rows):
