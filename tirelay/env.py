@@ -22,6 +22,10 @@ _INFO_REGIONS = (*TERM_NAMES, "coverage", "connectivity", "energy_mah", "altitud
                  *FINAL_KEYS)
 
 
+# the torch dtype of each of the layout's flat buffers (kernels/layout.py: `f`, `i`, `b`)
+BUFFER_DTYPES = {"f": torch.float32, "i": torch.int32, "b": torch.uint8}
+
+
 def region_view(layout: Layout, bufs: dict[str, torch.Tensor], name: str) -> torch.Tensor:
     """Region `name` of the flat buffers `bufs` laid out by `layout`: a (W, ...) view (bool for the
     byte buffer)."""
@@ -81,8 +85,8 @@ class RelayEnv:
         self._kernels = world
         self.device = torch.device("cuda" if arch == "cuda" else "cpu")
         self.layout = Layout(config, W)
-        dtypes = {"f": torch.float32, "i": torch.int32, "b": torch.uint8}
-        self._buf = {b: torch.zeros(n, dtype=dtypes[b], device=self.device) for b, n in self.layout.sizes.items()}
+        self._buf = {b: torch.zeros(n, dtype=BUFFER_DTYPES[b], device=self.device)
+                     for b, n in self.layout.sizes.items()}
         # the int buffer opens with the parameters: int slots, then the float64 ones as int32 pairs
         params = np.concatenate([self.layout.int_params(), self.layout.float_params().view(np.int32)])
         self._buf["i"][:len(params)] = torch.from_numpy(params).to(self.device)

@@ -14,11 +14,8 @@ worlds x 64 steps x 5 epochs x 4 minibatches). Run it from a directory outside b
 import collections
 import csv
 import statistics
-import sys
-import time
-from pathlib import Path
 
-from speed_rounds import SETTINGS as ALL_SETTINGS, speed  # beside this script (docs/examples)
+from speed_rounds import SETTINGS as ALL_SETTINGS, rounds_main  # beside this script (docs/examples)
 
 SETTINGS = {k: v for k, v in ALL_SETTINGS.items() if k.startswith(("mappo", "mixgreedy"))}
 # configuration: (old checkout?, threads, extra train fields)
@@ -50,30 +47,5 @@ def table(paths: list[str]) -> None:
               f"{ratios(vs, 'processes', 'threads')} |")
 
 
-def main() -> None:
-    if sys.argv[1] == "--table":
-        table(sys.argv[2:])
-        return
-    old, rounds, out = Path(sys.argv[1]), int(sys.argv[2]), Path(sys.argv[3])
-    settings = sys.argv[4:] or list(SETTINGS)
-    unknown = [s for s in settings if s not in SETTINGS]
-    if unknown:
-        sys.exit(f"unknown settings {unknown}; choose from {list(SETTINGS)}")
-    new_file = not out.exists()
-    with open(out, "a", newline="") as f:
-        w = csv.writer(f)
-        if new_file:
-            w.writerow(["round", "setting", "config", "world_steps_per_s", "time"])
-        for r in range(rounds):
-            for setting in settings:
-                algo, fields = SETTINGS[setting]
-                for config, (is_old, threads, extra) in CONFIGS.items():
-                    v = speed(old if is_old else None, algo, threads, fields + extra)
-                    w.writerow([r, setting, config, v, time.strftime("%Y-%m-%d %H:%M:%S")])
-                    f.flush()
-                    print(f"round {r} {setting} {config}: {v:,} world-steps/s", flush=True)
-    table([str(out)])
-
-
 if __name__ == "__main__":
-    main()
+    rounds_main(SETTINGS, CONFIGS, "config", table)

@@ -12,7 +12,8 @@ learner and, for the two MAPPOs, 1024 worlds x 64 steps x 5 epochs x 4 minibatch
 the machine otherwise idle, from a directory outside both checkouts (e.g. /tmp): this checkout is
 the installed editable package, the old one is put first on PYTHONPATH, so it needs the links the
 installed package's `package-dir` mapping stands for (in the old checkout: `ln -s ../kernels
-tirelay/kernels; ln -s ../train tirelay/train`).
+tirelay/kernels; ln -s ../train tirelay/train`). Rows are appended to OUT.csv as each run finishes
+(an interrupted run keeps its rounds; give each run its own file: round numbers start at 1 again).
 """
 import collections
 import csv
@@ -58,26 +59,37 @@ def table(paths: list[str]) -> None:
               f"({min(ratios):.2f}-{max(ratios):.2f}) |")
 
 
-def main() -> None:
+# configuration: (old checkout?, threads, extra train fields)
+CONFIGS = {"old": (True, 1, []), "new": (False, 2, [])}
+
+
+def rounds_main(settings: dict, configs: dict, column: str, table) -> None:
+    """The command line of the rounds scripts: `OLD_CHECKOUT ROUNDS OUT.csv [settings]` runs the rounds
+    (each setting once in each configuration, a fresh process each, appended to OUT.csv as they finish),
+    `--table CSV...` prints `table` of finished files."""
     if sys.argv[1] == "--table":
         table(sys.argv[2:])
         return
-    old, n_rounds, out = Path(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
-    settings = sys.argv[4:] or list(SETTINGS)
-    unknown = sorted(set(settings) - set(SETTINGS))
+    old, n_rounds, out = Path(sys.argv[1]), int(sys.argv[2]), Path(sys.argv[3])
+    chosen = sys.argv[4:] or list(settings)
+    unknown = [s for s in chosen if s not in settings]
     if unknown:
-        sys.exit(f"unknown settings {unknown}; choose from {list(SETTINGS)}")
-    with open(out, "w", newline="") as f:
+        sys.exit(f"unknown settings {unknown}; choose from {list(settings)}")
+    new_file = not out.exists()
+    with open(out, "a", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(["round", "setting", "checkout", "world_steps_per_s", "time"])
+        if new_file:
+            writer.writerow(["round", "setting", column, "world_steps_per_s", "time"])
         for r in range(1, n_rounds + 1):
-            for name in settings:
-                algo, fields = SETTINGS[name]
-                for label, checkout, threads in (("old", old, 1), ("new", None, 2)):
-                    writer.writerow([r, name, label, speed(checkout, algo, threads, fields), time.strftime("%H:%M:%S")])
+            for name in chosen:
+                algo, fields = settings[name]
+                for label, (is_old, threads, extra) in configs.items():
+                    v = speed(old if is_old else None, algo, threads, fields + extra)
+                    writer.writerow([r, name, label, v, time.strftime("%H:%M:%S")])
                     f.flush()
-    table([out])
+                    print(f"round {r} {name} {label}: {v:,} world-steps/s", flush=True)
+    table([str(out)])
 
 
 if __name__ == "__main__":
-    main()
+    rounds_main(SETTINGS, CONFIGS, "checkout", table)

@@ -26,6 +26,7 @@ lane 0 and starts L - 1 workers (`python -m tirelay.train.learners.lanes`):
 from __future__ import annotations
 
 import json
+import math
 import os
 import select
 import signal
@@ -64,7 +65,7 @@ class SharedBlock:
         offsets, total = [], 0
         for _, shape, dt in self.specs:
             offsets.append(total)
-            nbytes = _DTYPES[dt].itemsize * max(1, _numel(shape))
+            nbytes = _DTYPES[dt].itemsize * max(1, math.prod(shape))
             total += -(-nbytes // _ALIGN) * _ALIGN
         self.owner = path is None
         if path is None:
@@ -79,7 +80,7 @@ class SharedBlock:
         self.tensors: dict[str, torch.Tensor] = {}
         for (name, shape, dt), off in zip(self.specs, offsets):
             dtype = _DTYPES[dt]
-            n = _numel(shape)
+            n = math.prod(shape)
             self.tensors[name] = raw[off:off + dtype.itemsize * n].view(dtype).view(shape)
 
     def __getitem__(self, name: str) -> torch.Tensor:
@@ -92,13 +93,6 @@ class SharedBlock:
                 os.unlink(self.path)
             except FileNotFoundError:
                 pass
-
-
-def _numel(shape: tuple[int, ...]) -> int:
-    n = 1
-    for k in shape:
-        n *= k
-    return n
 
 
 class _Worker:

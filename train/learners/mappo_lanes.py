@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import torch
 
-from tirelay.env import RelayEnv, region_view
+from tirelay.env import BUFFER_DTYPES, RelayEnv, region_view
 from tirelay.kernels.layout import Layout
 from tirelay.train.learners.lanes import LaneWorkers, SharedBlock, dtype_name
 from tirelay.train.learners.ppo_data import Batch, Rollout
@@ -51,7 +51,7 @@ class LaneProcesses:
                       (f"grad{k}", (sum(p.numel() for p in self._params),), "float32"),
                       (f"has{k}", (len(self._params),), "bool")]
             sizes = Layout(self.env_config, S * (j1 - j0)).sizes
-            specs += [(f"env{k}.{b}", (n,), {"f": "float32", "i": "int32", "b": "uint8"}[b]) for b, n in sizes.items()]
+            specs += [(f"env{k}.{b}", (n,), dtype_name(BUFFER_DTYPES[b])) for b, n in sizes.items()]
         return specs
 
     def _adopt_block(self, block: SharedBlock) -> None:
