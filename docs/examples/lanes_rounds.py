@@ -11,11 +11,9 @@ Settings as in speed_rounds.py: mappo, mixgreedy (defaults), mappo-1024, mixgree
 worlds x 64 steps x 5 epochs x 4 minibatches). Run it from a directory outside both checkouts
 (e.g. /tmp), with the old checkout prepared as speed_rounds.py says.
 """
-import collections
-import csv
 import statistics
 
-from speed_rounds import SETTINGS as ALL_SETTINGS, rounds_main  # beside this script (docs/examples)
+from speed_rounds import SETTINGS as ALL_SETTINGS, read_rounds, rounds_main  # beside this script (docs/examples)
 
 SETTINGS = {k: v for k, v in ALL_SETTINGS.items() if k.startswith(("mappo", "mixgreedy"))}
 # configuration: (old checkout?, threads, extra train fields)
@@ -23,14 +21,7 @@ CONFIGS = {"old": (True, 1, []), "threads": (False, 2, ["lanes_in=threads"]), "p
 
 
 def table(paths: list[str]) -> None:
-    rounds = collections.defaultdict(dict)
-    for path in paths:
-        for row in csv.DictReader(open(path)):
-            rounds[(row["setting"], row["round"], path)][row["config"]] = int(row["world_steps_per_s"])
-    by = collections.defaultdict(list)
-    for (setting, _, _), v in rounds.items():
-        if len(v) == len(CONFIGS):
-            by[setting].append(v)
+    by = read_rounds(paths, "config", CONFIGS)
 
     def ratios(vs: list[dict], a: str, b: str) -> str:
         r = [v[a] / v[b] for v in vs]

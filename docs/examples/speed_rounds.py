@@ -28,6 +28,8 @@ HERE = Path(__file__).resolve().parent
 BIG = ["worlds=1024", "rollout_steps=64", "epochs=5", "minibatches=4"]
 SETTINGS = {"mappo": ("mappo", []), "mappo-1024": ("mappo", BIG), "mixgreedy": ("mixgreedy", []),
             "mixgreedy-1024": ("mixgreedy", BIG), "masac": ("masac", []), "maddpg": ("maddpg", [])}
+# configuration: (old checkout?, threads, extra train fields)
+CONFIGS = {"old": (True, 1, []), "new": (False, 2, [])}
 
 
 def speed(checkout: Path | None, algo: str, threads: int, fields: list[str]) -> int:
@@ -40,15 +42,21 @@ def speed(checkout: Path | None, algo: str, threads: int, fields: list[str]) -> 
     return int(out.split()[-1])
 
 
-def table(paths: list[str]) -> None:
+def read_rounds(paths: list[str], column: str, configs: dict) -> dict[str, list[dict[str, int]]]:
+    """{setting: [{configuration: world-steps/s} for each round that ran every configuration]}."""
     rounds = collections.defaultdict(dict)
     for path in paths:
         for row in csv.DictReader(open(path)):
-            rounds[(row["setting"], row["round"], path)][row["checkout"]] = int(row["world_steps_per_s"])
+            rounds[(row["setting"], row["round"], path)][row[column]] = int(row["world_steps_per_s"])
     by = collections.defaultdict(list)
     for (setting, _, _), v in rounds.items():
-        if len(v) == 2:
+        if len(v) == len(configs):
             by[setting].append(v)
+    return by
+
+
+def table(paths: list[str]) -> None:
+    by = read_rounds(paths, "checkout", CONFIGS)
     print("| learner, setting | rounds | old, 1 thread | new, 2 threads | new / old (median, range) |")
     print("|---|---|---|---|---|")
     for setting in [s for s in SETTINGS if s in by]:
@@ -57,10 +65,6 @@ def table(paths: list[str]) -> None:
         print(f"| {setting} | {len(vs)} | {statistics.median(v['old'] for v in vs):,.0f} | "
               f"{statistics.median(v['new'] for v in vs):,.0f} | {statistics.median(ratios):.2f}x "
               f"({min(ratios):.2f}-{max(ratios):.2f}) |")
-
-
-# configuration: (old checkout?, threads, extra train fields)
-CONFIGS = {"old": (True, 1, []), "new": (False, 2, [])}
 
 
 def rounds_main(settings: dict, configs: dict, column: str, table) -> None:
