@@ -38,7 +38,8 @@ def write(tmp_path, text, name="s.toml"):
 
 @pytest.mark.parametrize("name, budget", [(f, b) for f in ("fig3", "fig5", "fig6", "fig7", "fig10", "fig11a", "fig11b")
                                           for b in ("quick", "paper")] + [("a2g", "quick"), ("a2g", "full"),
-                                                                           ("lanes", "quick"), ("lanes", "full")])
+                                                                           ("lanes", "quick"), ("lanes", "full"),
+                                                                           ("fast", "quick"), ("fast", "full")])
 def test_every_bundled_sweep_plans_at_both_budgets(name, budget):
     plan = plan_sweep(resolve_sweep_file(name), budget)
     assert plan.runs and all(r.train["steps"] > 0 for r in plan.runs)

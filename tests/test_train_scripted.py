@@ -4,6 +4,7 @@ a function TorchScript cannot read runs as Python with a warning."""
 
 from __future__ import annotations
 
+import contextlib
 import copy
 
 import pytest
@@ -55,16 +56,19 @@ def test_the_hot_functions_compile_to_torchscript():
         assert isinstance(fn._compile(), torch.jit.ScriptFunction), fn.__name__
 
 
-@pytest.mark.parametrize("relu", [False, True])
+@pytest.mark.parametrize("act", ["tanh", "tanh_torch", "relu"])
 @pytest.mark.parametrize("first_bias", [False, True])
-def test_pop_mlp_is_the_python_mlp_bit_for_bit(relu, first_bias):
+def test_pop_mlp_is_the_python_mlp_bit_for_bit(act, first_bias):
     def args():
         g = torch.Generator().manual_seed(0)
         ws = [leaf(3, 7, 16, scale=0.4, gen=g), leaf(3, 16, 16, scale=0.3, gen=g), leaf(3, 16, 2, scale=0.3, gen=g)]
         bs = [leaf(3, 1, 16, gen=g), leaf(3, 1, 16, gen=g), leaf(3, 1, 2, gen=g)]
         fb = leaf(3, 40, 16, gen=g) if first_bias else None
-        return [torch.randn(3, 40, 7, generator=g), ws, bs, fb, relu]
-    assert_same_bits(pop_mlp, args)
+        return [torch.randn(3, 40, 7, generator=g), ws, bs, fb, act]
+    # with a gradient, PopMLP runs its written-out backward: pop_mlp serves forwards without one, and
+    # autograd cannot go back through the sigmoid tanh's in-place ops
+    with torch.no_grad() if act == "tanh" else contextlib.nullcontext():
+        assert_same_bits(pop_mlp, args)
 
 
 def test_row_gathers_and_log_density_are_the_python_ones():

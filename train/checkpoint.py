@@ -75,7 +75,7 @@ def load_checkpoint(path: str | Path) -> dict:
 
 def configs_of(payload: dict) -> tuple[RelayConfig, TrainConfig]:
     try:
-        return RelayConfig.from_dict(payload["env_config"]), TrainConfig.from_dict(payload["train_config"])
+        return RelayConfig.from_dict(payload["env_config"]), TrainConfig.from_saved(payload["train_config"])
     except (TypeError, ValueError) as e:
         raise CheckpointError(f"checkpoint configs are invalid: {e}") from None
 

@@ -20,6 +20,7 @@ OFFPOLICY_ALGOS = ("masac", "maddpg")  # replay-buffer baselines (train/learners
 ALGOS = ("mixgreedy", "mappo", *OFFPOLICY_ALGOS)
 EPS_CORRECTIONS = ("none", "mixture", "drop")
 ACTIVATIONS = ("tanh", "relu")
+TANHS = ("sigmoid", "torch")  # how a hidden tanh is computed (tirelay.train.networks.nets.tanh_)
 LANES_IN = ("processes", "threads")
 FEATURES = ("raw", "rich")  # tirelay.train.networks.features
 ENCODERS = ("mlp", "set")
@@ -102,6 +103,11 @@ class TrainConfig:
     """Hidden layers, actors and critics."""
     activation: str = "tanh"
     """Hidden activation: 'tanh' or 'relu'."""
+    tanh: str = "sigmoid"
+    """How the networks compute a hidden tanh: 'sigmoid' = 2 sigmoid(2x) - 1 (within 2e-7 of tanh, and 4-7x
+    faster than torch.tanh on CPUs where torch's vectorised tanh is slow, docs/training.md) or 'torch' =
+    torch.tanh (bit for bit the runs of tirelay before 'sigmoid'; checkpoints and run folders saved then
+    load with it)."""
     log_std_init: float = -0.5
     """Initial log standard deviation of the Gaussian actors, in the normalised action space [-1, 1]^act_dim."""
     encoder: str = "mlp"
@@ -296,6 +302,7 @@ class TrainConfig:
              f"residual applies to mixgreedy and mappo without pretrain (its start is the heuristic already), "
              f"got algo {self.algo!r}, pretrain {self.pretrain!r}")
         need(self.activation in ACTIVATIONS, f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
+        need(self.tanh in TANHS, f"tanh must be one of {TANHS}, got {self.tanh!r}")
         for name in ("steps", "worlds", "seeds", "rollout_steps", "epochs", "minibatches", "hidden", "layers",
                      "pretrain_worlds", "pretrain_epochs", "pretrain_rounds",
                      "checkpoint_every", "eps_decays", "eps_decay_every"):
@@ -321,6 +328,11 @@ class TrainConfig:
              "eps=1 leaves no policy samples; use eps < 1")
 
     # --------------------------------------------------------- conversions
+    @property
+    def net_activation(self) -> str:
+        """The networks' activation: 'relu', 'tanh' (computed as 2σ(2x) - 1) or 'tanh_torch'."""
+        return "tanh_torch" if self.activation == "tanh" and self.tanh == "torch" else self.activation
+
     def replace(self, **changes: Any) -> "TrainConfig":
         unknown = sorted(set(changes) - set(FIELD_KINDS))
         if unknown:
@@ -339,6 +351,16 @@ class TrainConfig:
                 for k, v in data.items()}
         return cls(**data)
 
+    @classmethod
+    def from_saved(cls, data: dict[str, Any]) -> "TrainConfig":
+        """A config that a run saved whole (checkpoint, config.toml, sweep plan): a field it lacks was
+        added after it was written and takes the value that reproduces that run (`SAVED_BEFORE`)."""
+        return cls.from_dict({**{k: v for k, v in SAVED_BEFORE.items() if k not in data}, **data})
+
+
+# fields whose default changed the arithmetic when they were added: a saved config without them was
+# trained the old way (configs saved whole always hold every field of their time)
+SAVED_BEFORE: dict[str, Any] = {"tanh": "torch"}
 
 FIELD_KINDS = {f.name: {"int": int, "float": float, "bool": bool, "str": str, "float | None": float,
                                 "str | None": str}[f.type]

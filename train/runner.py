@@ -86,7 +86,7 @@ def prepare_resume(run_dir: Path, changes: dict, env_changes: bool) -> tuple[Rel
     elif saved.exists():
         payload = None
         env_cfg, table = read_run_config(saved)
-        tc = TrainConfig.from_dict(table)
+        tc = TrainConfig.from_saved(table)
     else:
         raise FileNotFoundError(f"nothing to resume in {run_dir}: no {CHECKPOINT_NAME} and no config.toml "
                                 "(start a new run without --resume)")

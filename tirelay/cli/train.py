@@ -9,7 +9,7 @@ from tirelay.cli.options import (add_config_args, count, finish_command, load_ru
                                   split_overrides, write_json)
 from tirelay.config import field_docs
 from tirelay.train.config import (ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, LANES_IN, PRESETS,
-                                  PRETRAINS, TrainConfig)
+                                  PRETRAINS, TANHS, TrainConfig)
 from tirelay.types import POLICIES
 
 TRAIN_EPILOG = """\
@@ -37,8 +37,8 @@ def threads_arg(text: str) -> int:
     return -1 if text.strip().lower() == "auto" else count(text)
 
 
-_CHOICES = {"algo": ALGOS, "eps_correction": EPS_CORRECTIONS, "activation": ACTIVATIONS, "features": FEATURES,
-            "encoder": ENCODERS, "pretrain": PRETRAINS, "lanes_in": LANES_IN}
+_CHOICES = {"algo": ALGOS, "eps_correction": EPS_CORRECTIONS, "activation": ACTIVATIONS, "tanh": TANHS,
+            "features": FEATURES, "encoder": ENCODERS, "pretrain": PRETRAINS, "lanes_in": LANES_IN}
 
 
 def add_train_config_flags(p: argparse.ArgumentParser) -> None:

@@ -87,7 +87,7 @@ def check_run_folder(sweep_dir: Path, run: RunPlan) -> None:
     from tirelay.train.config import TrainConfig, read_run_config
 
     env, table = read_run_config(cfg)
-    saved = {"env": env.to_dict(), "train": TrainConfig.from_dict(table).to_dict()}
+    saved = {"env": env.to_dict(), "train": TrainConfig.from_saved(table).to_dict()}
     for part in ("env", "train"):
         for key, want in getattr(run, part).items():
             have = saved[part].get(key)
@@ -173,7 +173,7 @@ def worker(sweep_dir: str | Path, name: str) -> int:
                 plan_file = sweep_dir / "plans" / f"{name}.toml"
                 print(f"run {name}: training {plan_file} in {run_dir}", flush=True)
                 env, table = read_run_config(plan_file)
-                learner = train(run_dir, env, TrainConfig.from_dict(table), progress=False)
+                learner = train(run_dir, env, TrainConfig.from_saved(table), progress=False)
         except interrupts.Interrupted as e:  # the trainer kept what it could; the sweep, not train, resumes it
             raise interrupts.Interrupted(e.signum, f"run {name} stopped {e.where}; rerunning the sweep resumes it",
                                          e.where) from None

@@ -36,7 +36,7 @@ def noise_std(tc, world_steps: int) -> float:
 
 
 def make_actor(seeds: int, env_config, tc) -> TanhActor:
-    return TanhActor(seeds, env_config.n_uavs, env_config.obs_dim, tc.hidden, tc.layers, tc.activation,
+    return TanhActor(seeds, env_config.n_uavs, env_config.obs_dim, tc.hidden, tc.layers, tc.net_activation,
                      env_config.act_dim)
 
 
@@ -46,7 +46,7 @@ class MADDPG(OffPolicyLearner):
     def build(self) -> None:
         tc, S, N = self.tc, self.S, self.N
         self.actor = make_actor(S, self.env_config, tc)
-        self.critic = QCritic(S, 1, self.Ds, self.A * N, tc.hidden, tc.layers, tc.activation)
+        self.critic = QCritic(S, 1, self.Ds, self.A * N, tc.hidden, tc.layers, tc.net_activation)
         self.init_replicas(self.actor, self.critic)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)

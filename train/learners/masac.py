@@ -27,8 +27,8 @@ from tirelay.train.networks.offpolicy_nets import QCritic, SquashedGaussianActor
 
 
 def make_actor(seeds: int, env_config, tc) -> SquashedGaussianActor:
-    return SquashedGaussianActor(seeds, env_config.n_uavs, env_config.obs_dim, tc.hidden, tc.layers, tc.activation,
-                                 env_config.act_dim)
+    return SquashedGaussianActor(seeds, env_config.n_uavs, env_config.obs_dim, tc.hidden, tc.layers,
+                                 tc.net_activation, env_config.act_dim)
 
 
 def alpha_loss(log_alpha: torch.Tensor, log_prob: torch.Tensor, mask: torch.Tensor, target_entropy: float
@@ -44,7 +44,7 @@ class MASAC(OffPolicyLearner):
     def build(self) -> None:
         tc, S, N = self.tc, self.S, self.N
         self.actor = make_actor(S, self.env_config, tc)
-        self.critic = QCritic(S, 2, self.Ds, self.A * N, tc.hidden, tc.layers, tc.activation)
+        self.critic = QCritic(S, 2, self.Ds, self.A * N, tc.hidden, tc.layers, tc.net_activation)
         self.init_replicas(self.actor, self.critic)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.log_alpha = torch.nn.Parameter(torch.full((S, N), math.log(tc.alpha_init)))

@@ -13,7 +13,7 @@ from typing import List, Optional
 import torch
 from torch import nn
 
-from tirelay.train.networks.scripted import in_lanes, scripted
+from tirelay.train.networks.scripted import scripted
 
 LOG_2PI = math.log(2 * math.pi)
 
@@ -50,11 +50,25 @@ def gather_rows(xs: List[torch.Tensor], flat: torch.Tensor, P: int, B: int, m: i
     return out
 
 
+HIDDEN_ACTIVATIONS = ("tanh", "tanh_torch", "relu")  # TrainConfig.net_activation
+
+
+def activate_(x: torch.Tensor, act: str) -> torch.Tensor:
+    """A hidden activation in place: 'relu'; 'tanh' as 2 σ(2x) - 1, within 2e-7 of tanh (torch's sigmoid is
+    4-7x faster than its tanh on some CPUs: `python docs/examples/tanh_speed.py`); 'tanh_torch' as torch.tanh.
+    The derivative of both tanhs is taken as 1 - y² of the output y (`_tanh_backward`)."""
+    if act == "relu":
+        return torch.relu_(x)
+    if act == "tanh_torch":
+        return torch.tanh_(x)
+    return x.mul_(2.0).sigmoid_().mul_(2.0).sub_(1.0)
+
+
 @scripted
 def pop_mlp(x: torch.Tensor, weights: List[torch.Tensor], biases: List[torch.Tensor],
-            first_bias: Optional[torch.Tensor], relu: bool) -> torch.Tensor:
+            first_bias: Optional[torch.Tensor], act: str) -> torch.Tensor:
     """(P, B, in) -> (P, B, out) through P MLPs, one baddbmm per layer; `first_bias` (P, B, hidden)
-    is added to the first layer's bias."""
+    is added to the first layer's bias; `act` one of HIDDEN_ACTIVATIONS."""
     last = len(weights) - 1
     for k in range(len(weights)):
         b = biases[k]
@@ -62,7 +76,7 @@ def pop_mlp(x: torch.Tensor, weights: List[torch.Tensor], biases: List[torch.Ten
             b = b + first_bias
         x = torch.baddbmm(b, x, weights[k])
         if k < last:  # in place: the matmul's output is still in cache and nothing else reads it
-            x = torch.relu_(x) if relu else torch.tanh_(x)
+            x = activate_(x, act)
     return x
 
 
@@ -77,16 +91,16 @@ class _PopMLPGrad(torch.autograd.Function):
     several times faster than hᵀ g with the same sums (`python docs/examples/mlp_backward.py`)."""
 
     @staticmethod
-    def forward(ctx, x, first_bias, relu, n, *params):
+    def forward(ctx, x, first_bias, act, n, *params):
         weights, biases = params[:n], params[n:]
         hs = [x]  # every layer's input
         for k in range(n):
             b = biases[k] if first_bias is None or k else biases[0] + first_bias
             x = torch.baddbmm(b, x, weights[k])
             if k < n - 1:
-                x = torch.relu_(x) if relu else torch.tanh_(x)
+                x = activate_(x, act)
                 hs.append(x)
-        ctx.relu, ctx.n = relu, n
+        ctx.relu, ctx.n = act == "relu", n
         ctx.save_for_backward(*hs, *weights)
         return x
 
@@ -118,6 +132,25 @@ class _PopMLPGrad(torch.autograd.Function):
             else:
                 grad_x = g
         return (grad_x, grad_first, None, None, *grad_w, *grad_b)
+
+
+class _Tanh(torch.autograd.Function):
+    """`activate_(x, 'tanh')` out of place, with tanh's derivative 1 - y² as in `_PopMLPGrad`."""
+
+    @staticmethod
+    def forward(ctx, x):
+        y = activate_(x.clone(), "tanh")
+        ctx.save_for_backward(y)
+        return y
+
+    @staticmethod
+    def backward(ctx, g):
+        return torch.ops.aten.tanh_backward(g, ctx.saved_tensors[0])
+
+
+def hidden_activation(act: str):
+    """The out-of-place function of one of HIDDEN_ACTIVATIONS (for networks other than PopMLP's layers)."""
+    return {"relu": torch.relu, "tanh_torch": torch.tanh, "tanh": _Tanh.apply}[act]
 
 
 class Rows:
@@ -155,14 +188,17 @@ def copy_members(one: nn.Module, full: nn.Module, rows: slice) -> nn.Module:
 
 
 class PopMLP(nn.Module):
-    """P MLPs `in -> hidden x layers -> out`. weights[k]: (P, in_k, out_k); biases[k]: (P, 1, out_k)."""
+    """P MLPs `in -> hidden x layers -> out`. weights[k]: (P, in_k, out_k); biases[k]: (P, 1, out_k);
+    `activation` one of HIDDEN_ACTIVATIONS."""
 
     def __init__(self, pop: int, sizes: list[int], activation: str = "tanh") -> None:
         super().__init__()
+        if activation not in HIDDEN_ACTIVATIONS:
+            raise ValueError(f"activation must be one of {HIDDEN_ACTIVATIONS}, got {activation!r}")
         self.pop, self.sizes = pop, list(sizes)
         self.weights = nn.ParameterList(nn.Parameter(torch.empty(pop, i, o)) for i, o in zip(sizes, sizes[1:]))
         self.biases = nn.ParameterList(nn.Parameter(torch.zeros(pop, 1, o)) for o in sizes[1:])
-        self.relu = activation != "tanh"
+        self.act = activation
 
     def init_member(self, p: int, gen: torch.Generator, out_gain: float, extra_in: torch.Tensor | None = None) -> None:
         """Orthogonal init of member p (hidden gain sqrt(2), last layer `out_gain`, biases 0).
@@ -184,9 +220,9 @@ class PopMLP(nn.Module):
     def forward(self, x: torch.Tensor, first_bias: torch.Tensor | None = None) -> torch.Tensor:
         """x: (P, B, in) -> (P, B, out). `first_bias` (P, B, hidden) is added to the first layer."""
         weights, biases = list(self.weights), list(self.biases)
-        if in_lanes() or not torch.is_grad_enabled():  # an update lane's TorchScript, or no backward
-            return pop_mlp(x, weights, biases, first_bias, self.relu)
-        return _PopMLPGrad.apply(x, first_bias, self.relu, len(weights), *weights, *biases)
+        if not torch.is_grad_enabled():  # rollouts, targets, evaluation: no backward to write out
+            return pop_mlp(x, weights, biases, first_bias, self.act)
+        return _PopMLPGrad.apply(x, first_bias, self.act, len(weights), *weights, *biases)
 
 
 class GaussianPolicy(nn.Module):

@@ -20,7 +20,7 @@ from torch import nn
 
 from tirelay.config import RelayConfig
 from tirelay.train.networks.features import ObsFeatures, StateFeatures
-from tirelay.train.networks.nets import GaussianPolicy, PopMLP
+from tirelay.train.networks.nets import GaussianPolicy, PopMLP, hidden_activation
 
 def masked_pools(h: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
     """(P, B, E, H) embeddings, (P, B, E) mask or None -> (P, B, 2H) mean and max over the masked
@@ -45,7 +45,7 @@ class PopSetNet(nn.Module):
         self.ctx = PopMLP(pop, [ctx_width, hidden], activation)
         self.embed = nn.ModuleDict({g: PopMLP(pop, [w, width], "relu") for g, w in groups.items()})
         self.head = PopMLP(pop, [hidden + 2 * width * len(groups)] + [hidden] * layers + [out], activation)
-        self.act = torch.tanh if activation == "tanh" else torch.relu
+        self.act = hidden_activation(activation)
 
     def init_member(self, p: int, gen: torch.Generator, out_gain: float) -> None:
         self.ctx.init_member(p, gen, out_gain=math.sqrt(2))
