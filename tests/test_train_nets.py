@@ -9,6 +9,8 @@ from __future__ import annotations
 import pytest
 import torch
 
+from tirelay.config import RelayConfig
+from tirelay.train.checkpoint import configs_of
 from tirelay.train.config import TrainConfig
 from tirelay.train.networks.nets import PopMLP, _PopMLPGrad, activate_, hidden_activation, pop_mlp
 
@@ -117,6 +119,8 @@ def test_configs_pick_the_tanh_and_runs_saved_before_it_keep_torchs():
     saved = TrainConfig().to_dict()
     del saved["tanh"]  # a checkpoint, config.toml or sweep plan written before the field existed
     assert TrainConfig.from_saved(saved).net_activation == "tanh_torch"
+    _, tc = configs_of({"env_config": RelayConfig().to_dict(), "train_config": saved})  # an old checkpoint
+    assert tc.tanh == "torch"
     assert TrainConfig.from_saved(TrainConfig().to_dict()).tanh == "sigmoid"
     with pytest.raises(ValueError, match="tanh must be one of"):
         TrainConfig(tanh="fast")

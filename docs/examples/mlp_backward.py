@@ -20,6 +20,7 @@ from tirelay import RelayConfig
 from tirelay.train.allocator import keep_freed_memory
 from tirelay.train.config import TrainConfig
 from tirelay.train.networks import nets
+from tirelay.train.networks.nets import hidden_activation
 
 torch.set_num_threads(1)
 keep_freed_memory()
@@ -32,7 +33,7 @@ def autograd_forward(self, x, first_bias=None):
     for k, (w, b) in enumerate(zip(self.weights, self.biases)):
         x_ = torch.baddbmm(b if first_bias is None or k else b + first_bias, x_, w)
         if k < last:
-            x_ = torch.relu(x_) if self.relu else torch.tanh(x_)
+            x_ = hidden_activation(self.act)(x_)
     return x_
 
 

@@ -5,9 +5,11 @@ each checkout, old first; the machine's speed drifts, so only a round's own rati
     python docs/examples/speed_rounds.py /path/to/2d57933-checkout 4 results.csv      # ~15 minutes
     python docs/examples/speed_rounds.py /path/to/2d57933-checkout 4 more.csv mappo mixgreedy masac maddpg
     python docs/examples/speed_rounds.py --table results.csv more.csv                # the table again
+    python docs/examples/speed_rounds.py --old-threads 2 /path/to/newer-checkout 4 ab.csv mappo masac
 
-The old checkout runs on one torch thread (2d57933's default), this one on two: update lanes for
-MAPPO and Mix-Greedy MAPPO, intra-op threads for MASAC and MADDPG. Settings: the defaults of each
+The old checkout runs on one torch thread (2d57933's default; `--old-threads 2` for a checkout that
+has the lanes too), this one on two: update lanes for MAPPO and Mix-Greedy MAPPO, intra-op threads
+for MASAC and MADDPG. Settings: the defaults of each
 learner and, for the two MAPPOs, 1024 worlds x 64 steps x 5 epochs x 4 minibatches. Run it with
 the machine otherwise idle, from a directory outside both checkouts (e.g. /tmp): this checkout is
 the installed editable package, the old one is put first on PYTHONPATH, so it needs the links the
@@ -57,7 +59,7 @@ def read_rounds(paths: list[str], column: str, configs: dict) -> dict[str, list[
 
 def table(paths: list[str]) -> None:
     by = read_rounds(paths, "checkout", CONFIGS)
-    print("| learner, setting | rounds | old, 1 thread | new, 2 threads | new / old (median, range) |")
+    print("| learner, setting | rounds | old checkout | this one, 2 threads | new / old (median, range) |")
     print("|---|---|---|---|---|")
     for setting in [s for s in SETTINGS if s in by]:
         vs = by[setting]
@@ -69,13 +71,19 @@ def table(paths: list[str]) -> None:
 
 def rounds_main(settings: dict, configs: dict, column: str, table) -> None:
     """The command line of the rounds scripts: `OLD_CHECKOUT ROUNDS OUT.csv [settings]` runs the rounds
-    (each setting once in each configuration, a fresh process each, appended to OUT.csv as they finish),
-    `--table CSV...` prints `table` of finished files."""
-    if sys.argv[1] == "--table":
-        table(sys.argv[2:])
+    (each setting once in each configuration, a fresh process each, appended to OUT.csv as they finish;
+    `--old-threads N` first: the old checkout's configurations on N threads), `--table CSV...` prints
+    `table` of finished files."""
+    args = sys.argv[1:]
+    if args[0] == "--table":
+        table(args[1:])
         return
-    old, n_rounds, out = Path(sys.argv[1]), int(sys.argv[2]), Path(sys.argv[3])
-    chosen = sys.argv[4:] or list(settings)
+    if args[0] == "--old-threads":  # the old checkout's configurations on this many threads
+        configs = {k: (True, int(args[1]), extra) if is_old else (is_old, t, extra)
+                   for k, (is_old, t, extra) in configs.items()}
+        args = args[2:]
+    old, n_rounds, out = Path(args[0]), int(args[1]), Path(args[2])
+    chosen = args[3:] or list(settings)
     unknown = [s for s in chosen if s not in settings]
     if unknown:
         sys.exit(f"unknown settings {unknown}; choose from {list(settings)}")

@@ -54,8 +54,8 @@ HIDDEN_ACTIVATIONS = ("tanh", "tanh_torch", "relu")  # TrainConfig.net_activatio
 
 
 def activate_(x: torch.Tensor, act: str) -> torch.Tensor:
-    """A hidden activation in place: 'relu'; 'tanh' as 2 σ(2x) - 1, within 2e-7 of tanh (torch's sigmoid is
-    4-7x faster than its tanh on some CPUs: `python docs/examples/tanh_speed.py`); 'tanh_torch' as torch.tanh.
+    """A hidden activation in place: 'relu'; 'tanh' as 2 σ(2x) - 1, within 2e-7 of tanh (on some CPUs torch's
+    sigmoid costs a quarter of its tanh: `python docs/examples/tanh_speed.py`); 'tanh_torch' as torch.tanh.
     The derivative of both tanhs is taken as 1 - y² of the output y (`_tanh_backward`)."""
     if act == "relu":
         return torch.relu_(x)
@@ -86,7 +86,8 @@ _threshold_backward = torch.ops.aten.threshold_backward.grad_input
 
 class _PopMLPGrad(torch.autograd.Function):
     """`pop_mlp` with its backward written out: the same ops as autograd's nodes for baddbmm, tanh
-    and relu (so the same bits, tests/test_train_nets.py), but each activation's backward in place
+    and relu, the sigmoid tanh's derivative as tanh's (so the same bits as autograd through those layers,
+    tests/test_train_nets.py), but each activation's backward in place
     on the incoming gradient, and a thin layer's weight gradient as (gᵀ h)ᵀ, which MKL computes
     several times faster than hᵀ g with the same sums (`python docs/examples/mlp_backward.py`)."""
 
