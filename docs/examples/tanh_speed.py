@@ -2,11 +2,13 @@
 sigmoid"): first each op alone on one torch thread, at the shapes of a hidden layer's output in the
 learners (ns an element, medians of 50 calls), and how far each tanh is from float64's; then, with a
 learner's name, whole iterations of that learner with `tanh = "torch"` and `tanh = "sigmoid"`,
-alternated in one process (one thread, medians of 10); with `--profile` too, torch's profiler's top ops
-over 3 iterations with torch.tanh and tanh's share of them. The machine's speed drifts: run it twice.
+alternated in one process (one thread, medians of 10; `--threads 2`: two, as `tirelay train --threads 2`
+runs them, update lanes in processes for the two MAPPOs); with `--profile` too, torch's profiler's top
+ops over 3 iterations with torch.tanh and tanh's share of them. The machine's speed drifts: run it twice.
 
     python docs/examples/tanh_speed.py
     python docs/examples/tanh_speed.py mappo          # or mixgreedy, masac, maddpg
+    python docs/examples/tanh_speed.py masac --threads 2
     python docs/examples/tanh_speed.py masac --profile
 """
 import platform
@@ -21,9 +23,7 @@ from tirelay.train.algos import make_learner
 from tirelay.train.allocator import keep_freed_memory
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig
 from tirelay.train.networks.nets import activate_
-
-torch.set_num_threads(1)
-keep_freed_memory()
+from tirelay.train.runner import thread_plan
 
 
 def cpu_name() -> str:
@@ -82,11 +82,13 @@ def profile(learner) -> None:
     print(f"  tanh's share: {tanh / total:.1%}")
 
 
-def iterations(algo: str, with_profile: bool) -> None:
+def iterations(algo: str, threads: int, with_profile: bool) -> None:
     env = RelayConfig()
     offpolicy = {"warmup_steps": 0} if algo in OFFPOLICY_ALGOS else {}
-    learners = {kind: make_learner(env, TrainConfig.from_dict({"algo": algo, "seeds": 1, "tanh": kind, **offpolicy}))
-                for kind in ("torch", "sigmoid")}
+    configs = {kind: TrainConfig.from_dict({"algo": algo, "seeds": 1, "tanh": kind, "threads": threads, **offpolicy})
+               for kind in ("torch", "sigmoid")}
+    _, lanes = thread_plan(configs["torch"])  # process-wide thread settings, as a training run makes them
+    learners = {kind: make_learner(env, tc, lanes=lanes) for kind, tc in configs.items()}
     times = {kind: [] for kind in learners}
     for learner in learners.values():
         learner.iterate()
@@ -100,12 +102,16 @@ def iterations(algo: str, with_profile: bool) -> None:
     for learner in learners.values():
         learner.close()
     med = {k: statistics.median(v) for k, v in times.items()}
-    print(f"{algo}, an iteration on one thread ({cpu_name()}): torch.tanh {med['torch']:.1f} ms, 2σ(2x) - 1 "
+    print(f"{algo}, an iteration on {threads} thread(s) ({cpu_name()}): torch.tanh {med['torch']:.1f} ms, 2σ(2x) - 1 "
           f"{med['sigmoid']:.1f} ms (medians of 10, alternated): {med['torch'] / med['sigmoid']:.2f}x")
 
 
 if __name__ == "__main__":
-    if len(sys.argv) > 1:
-        iterations(sys.argv[1], "--profile" in sys.argv[2:])
+    args = sys.argv[1:]
+    threads = int(args[args.index("--threads") + 1]) if "--threads" in args else 1
+    if args and not args[0].startswith("--"):
+        iterations(args[0], threads, "--profile" in args)
     else:
+        torch.set_num_threads(1)
+        keep_freed_memory()
         ops()
