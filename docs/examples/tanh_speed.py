@@ -15,6 +15,7 @@ import platform
 import statistics
 import sys
 import time
+import timeit
 
 import torch
 
@@ -35,14 +36,8 @@ def cpu_name() -> str:
 
 
 def median_s(fn, calls: int = 50) -> float:
-    for _ in range(5):
-        fn()
-    times = []
-    for _ in range(calls):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    timeit.repeat(fn, number=1, repeat=5)  # warm-up
+    return statistics.median(timeit.repeat(fn, number=1, repeat=calls))
 
 
 def ops() -> None:
