@@ -23,7 +23,7 @@ _, lanes = thread_plan(tc)
 learner = make_learner(RelayConfig(), tc, lanes=lanes)
 if learner._workers is None:
     sys.exit("no lane processes at these settings (fewer than 16 worlds per replica per lane)")
-records: list[dict[str, float]] = []  # one a minibatch (the training batch goes with the first)
+records: list[dict[str, float]] = []  # one a minibatch, and one before each update's first
 batch_ms: list[float] = []
 
 
@@ -58,8 +58,8 @@ for name, owner, attr in (("main's part", learner, "_part_grads"), ("wait for th
 learner._minibatch_grads = minibatch(learner._minibatch_grads)
 updates = []
 for _ in range(12):
+    records.append({})  # the rollout's publish of the parameters lands here, not in a minibatch
     learner.collect()
-    records.append({})  # the rollout's publish lands here, not in a minibatch
     t0 = time.perf_counter()
     learner.update()
     updates.append((time.perf_counter() - t0) * 1e3)
@@ -72,11 +72,17 @@ def med(f) -> float:
     return statistics.median(f(r) for r in mbs)
 
 
+def rows_and_sum(r: dict) -> float:  # the minibatch gradient but for the two parts
+    return r["minibatch gradient"] - r["main's part"] - r["wait for the worker"]
+
+
+def after_grads(r: dict) -> float:
+    return r["clip"] + r["Adam step"] + r["publish"]
+
+
 part, wait = med(lambda r: r["main's part"]), med(lambda r: r["wait for the worker"])
-rest = med(lambda r: r["minibatch gradient"] - r["main's part"] - r["wait for the worker"])  # rows, sum
-after = med(lambda r: r["clip"] + r["Adam step"] + r["publish"])
-serial = med(lambda r: r["minibatch gradient"] - r["main's part"] - r["wait for the worker"] + r["clip"]
-             + r["Adam step"] + r["publish"])
+rest, after = med(rows_and_sum), med(after_grads)
+serial = med(lambda r: rows_and_sum(r) + after_grads(r))
 update = statistics.median(updates)
 print(f"an update: {update:.1f} ms, {per_update} minibatches; its training batch {statistics.median(batch_ms):.1f} ms")
 print(f"a minibatch (medians of {len(mbs)}): main's part {part:.2f} ms, waiting for the worker's {wait:.2f}, rows into "
