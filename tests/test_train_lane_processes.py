@@ -86,11 +86,12 @@ MIXTURE = dict(algo="mixgreedy", eps_correction="mixture", critic_per_agent=True
 
 
 @pytest.mark.parametrize("variant, lanes", [(dict(), 2), (MIXTURE, 2), (dict(share_policy=True, value_clip=0.2), 3)])
-def test_lane_processes_give_the_thread_lanes_bits(variant, lanes):
-    tc = TrainConfig(**{**BASE, **variant})
+def test_lane_processes_split_by_rows_give_the_thread_lanes_bits(variant, lanes):
+    tc = TrainConfig(**{**BASE, **variant, "lane_split": "rows"})
     threads, procs = MAPPO(ENV, tc, lanes=lanes), MAPPO(ENV, tc, lanes=lanes, processes=True)
     try:
         assert procs.world_lanes == world_slices(32, lanes) and len(procs._workers.workers) == lanes - 1
+        assert procs.member_ranges is None
         for _ in range(3):
             mt, mp = threads.iterate(), procs.iterate()
             assert mt.keys() == mp.keys() and all(same(mt[k], mp[k]) for k in mt)
@@ -100,12 +101,46 @@ def test_lane_processes_give_the_thread_lanes_bits(variant, lanes):
         procs.close()
 
 
-def test_checkpoints_move_between_thread_and_process_lanes():
-    tc = TrainConfig(**BASE)
+# seeds=2, 2 UAVs: 4 independent actors and 2 critics over 2 lanes; 2 shared actors (twice a critic's rows)
+# and 2 critics over 3 lanes: one actor, one actor, both critics
+@pytest.mark.parametrize("variant, lanes, ranges", [
+    (dict(), 2, [((0, 3), (0, 0)), ((3, 4), (0, 2))]),
+    (dict(algo="mixgreedy", eps_correction="mixture"), 2, [((0, 3), (0, 0)), ((3, 4), (0, 2))]),
+    (dict(share_policy=True, value_clip=0.2), 3, [((0, 1), (0, 0)), ((1, 2), (0, 0)), ((2, 2), (0, 2))])])
+def test_lane_processes_split_by_member_give_one_threads_bits(variant, lanes, ranges):
+    tc = TrainConfig(**{**BASE, **variant})
+    one, procs = MAPPO(ENV, tc), MAPPO(ENV, tc, lanes=lanes, processes=True)
+    try:
+        assert procs.member_ranges == ranges
+        for _ in range(3):
+            m1, mp = one.iterate(), procs.iterate()
+            assert m1.keys() == mp.keys() and all(same(m1[k], mp[k]) for k in m1)
+        assert float(mp["episodes"].sum()) > 0
+        assert_same_learners(one, procs)
+    finally:
+        procs.close()
+
+
+def test_members_that_do_not_split_evenly_split_rows():
+    # one shared actor (3x a critic's rows: 3 UAVs) and one critic cannot be even over 2 lanes
+    env = RelayConfig(n_uavs=3, n_ground=3, max_steps=10)
+    uneven = MAPPO(env, TrainConfig(**{**BASE, "seeds": 1, "share_policy": True}), lanes=2, processes=True)
+    per_agent = MAPPO(ENV, TrainConfig(**MIXTURE, **BASE), lanes=2, processes=True)
+    try:
+        assert uneven.member_ranges is None and per_agent.member_ranges is None
+    finally:
+        uneven.close()
+        per_agent.close()
+
+
+@pytest.mark.parametrize("lane_split", ["rows", "members"])
+def test_checkpoints_move_between_thread_and_process_lanes(lane_split):
+    tc = TrainConfig(**BASE, lane_split=lane_split)
     procs = MAPPO(ENV, tc, lanes=2, processes=True)
     try:
         procs.iterate()
-        threads = MAPPO(ENV, tc, lanes=2)
+        # member lanes compute what one thread does, row lanes what row lanes on threads do
+        threads = MAPPO(ENV, tc, lanes=2 if lane_split == "rows" else 1)
         threads.load_state_dict(copy.deepcopy(procs.state_dict()))
         again = MAPPO(ENV, tc, lanes=2, processes=True)
         try:

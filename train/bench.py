@@ -69,6 +69,7 @@ def bench_train(env_cfg: RelayConfig, algo: str, seeds: int, preset: str, iterat
             "batch_size": tc.batch_size, "updates_per_step": tc.updates_per_step,
             "torch_threads": torch.get_num_threads(), "update_lanes": getattr(learner, "lanes", 1),
             "lane_processes": getattr(learner, "processes", False),
+            "lane_split": "members" if getattr(learner, "member_ranges", None) else "rows",
             "world_steps": steps, "wall_s": wall, "cpu_s": cpu, "world_steps_per_s": steps / wall,
             "world_steps_per_cpu_s": steps / cpu,
             "per_replica_world_steps_per_s": steps / wall / seeds,
@@ -99,7 +100,8 @@ def format_bench(results: list[dict]) -> str:
             continue
         lanes = r.get("update_lanes", 1)
         kind = "processes" if r.get("lane_processes") else "lanes"
-        how = f"in {lanes} {kind} (one torch thread each) " if lanes > 1 else ""
+        split = f", split by {r.get('lane_split', 'rows')}" if lanes > 1 else ""
+        how = f"in {lanes} {kind} (one torch thread each{split}) " if lanes > 1 else ""
         line = (f"seeds={r['seeds']}: update {how}{e['update_gflop']:.2f} GFLOP per iteration at "
                 f"{e['update_gflops_achieved']:.1f} GFLOP/s, rollout policy {e['rollout_gflop']:.2f} GFLOP at "
                 f"{e['rollout_policy_gflops_achieved']:.1f} GFLOP/s")

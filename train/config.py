@@ -22,6 +22,7 @@ EPS_CORRECTIONS = ("none", "mixture", "drop")
 ACTIVATIONS = ("tanh", "relu")
 TANHS = ("sigmoid", "torch")  # how a hidden tanh is computed (tirelay.train.networks.nets.activate_)
 LANES_IN = ("processes", "threads")
+LANE_SPLITS = ("members", "rows")  # what MAPPO's lane processes divide (train/learners/member_lanes.py)
 FEATURES = ("raw", "rich")  # tirelay.train.networks.features
 ENCODERS = ("mlp", "set")
 PRETRAINS = ("none", "heuristic")  # tirelay.train.learners.pretrain  # tirelay.train.networks.nets, tirelay.train.networks.setnets
@@ -215,6 +216,12 @@ class TrainConfig:
     """Where MAPPO's update lanes (threads >= 2) run: "processes" (each lane a process of one torch
     thread that also steps its share of the worlds in the rollout) or "threads" (threads of this
     process, the rollout on one of them). The same bits either way."""
+    lane_split: str = "members"
+    """What MAPPO's lane processes divide in the update: "members" (each lane trains its own
+    actors and critics of the population on every row, clips and steps them itself: the same bits
+    as one thread; where the members do not split evenly over the lanes, rows instead) or "rows"
+    (every lane takes its part of each minibatch's rows for every member, main sums the parts, clips
+    and steps; the arithmetic of runs saved before this field, and of thread lanes)."""
 
     def __post_init__(self) -> None:
         eps = self.eps if self.eps is not None else (PAPER_EPS if self.algo == "mixgreedy" else 0.0)
@@ -311,6 +318,7 @@ class TrainConfig:
         need(self.eval_every >= 0, f"eval_every must be >= 0 (0 = off), got {self.eval_every}")
         need(self.eval_worlds >= 1, f"eval_worlds must be >= 1, got {self.eval_worlds}")
         need(self.lanes_in in LANES_IN, f"lanes_in must be one of {LANES_IN}, got {self.lanes_in!r}")
+        need(self.lane_split in LANE_SPLITS, f"lane_split must be one of {LANE_SPLITS}, got {self.lane_split!r}")
         need(self.threads >= -1, f"threads must be >= -1 (0 = torch's default, -1 = auto), got {self.threads}")
         need(self.rollout_steps * self.worlds >= self.minibatches,
              f"minibatches={self.minibatches} exceeds the {self.rollout_steps * self.worlds} world-steps "
@@ -360,7 +368,7 @@ class TrainConfig:
 
 # fields whose default changed the arithmetic when they were added: a saved config without them was
 # trained the old way (configs saved whole always hold every field of their time)
-SAVED_BEFORE: dict[str, Any] = {"tanh": "torch"}
+SAVED_BEFORE: dict[str, Any] = {"tanh": "torch", "lane_split": "rows"}
 
 FIELD_KINDS = {f.name: {"int": int, "float": float, "bool": bool, "str": str, "float | None": float,
                                 "str | None": str}[f.type]

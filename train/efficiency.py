@@ -26,15 +26,16 @@ def count_flops(fn) -> int:
 
 def update_flops(learner) -> int:
     """Matmul FLOPs of one update of `learner` (it runs one). The counter sees only its own
-    thread's ops, so MAPPO's lanes (the same matmuls, split over threads) run as one meanwhile."""
-    lanes = getattr(learner, "lanes", 1)
+    thread's ops, so MAPPO's lanes (the same matmuls, split over threads or processes by rows or
+    by members) run as one meanwhile."""
+    lanes, member_lane = getattr(learner, "lanes", 1), getattr(learner, "_member_lane", None)
     if lanes > 1:
-        learner.lanes = 1
+        learner.lanes, learner._member_lane = 1, None
     try:
         return count_flops(learner.update)
     finally:
         if lanes > 1:
-            learner.lanes = lanes
+            learner.lanes, learner._member_lane = lanes, member_lane
 
 
 def layer_shapes(learner) -> list[tuple[int, int, int, int]]:

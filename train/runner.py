@@ -31,7 +31,8 @@ from tirelay.train.learners.population import PopulationLearner
 from tirelay.train.logger import MetricsLog, plot_learning_curve
 
 # TrainConfig fields that a resumed run may change (the rest define the run).
-RESUMABLE_CHANGES = ("steps", "checkpoint_every", "tensorboard", "threads", "lanes_in", "eval_every", "eval_worlds")
+RESUMABLE_CHANGES = ("steps", "checkpoint_every", "tensorboard", "threads", "lanes_in", "lane_split", "eval_every",
+                     "eval_worlds")
 
 
 # `threads = -1` (auto) takes 2 torch threads only when the 1-minute load average, this

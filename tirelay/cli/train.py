@@ -8,8 +8,8 @@ from dataclasses import fields
 from tirelay.cli.options import (add_config_args, count, finish_command, load_run_config, positive_count,
                                   split_overrides, write_json)
 from tirelay.config import field_docs
-from tirelay.train.config import (ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, LANES_IN, PRESETS,
-                                  PRETRAINS, TANHS, TrainConfig)
+from tirelay.train.config import (ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, LANE_SPLITS, LANES_IN,
+                                  PRESETS, PRETRAINS, TANHS, TrainConfig)
 from tirelay.types import POLICIES
 
 TRAIN_EPILOG = """\
@@ -38,7 +38,8 @@ def threads_arg(text: str) -> int:
 
 
 _CHOICES = {"algo": ALGOS, "eps_correction": EPS_CORRECTIONS, "activation": ACTIVATIONS, "tanh": TANHS,
-            "features": FEATURES, "encoder": ENCODERS, "pretrain": PRETRAINS, "lanes_in": LANES_IN}
+            "features": FEATURES, "encoder": ENCODERS, "pretrain": PRETRAINS, "lanes_in": LANES_IN,
+            "lane_split": LANE_SPLITS}
 
 
 def add_train_config_flags(p: argparse.ArgumentParser) -> None:

@@ -28,6 +28,7 @@ from tirelay.train.networks.features import distance_potential, nfz_potential
 from tirelay.train.learners.gae import gae, next_values_for
 from tirelay.train.learners.lanes import LaneWorkers, SharedBlock
 from tirelay.train.learners.mappo_lanes import LaneProcesses, world_slices
+from tirelay.train.learners.member_lanes import MemberLane, member_split
 from tirelay.train.learners.ppo_data import Batch, Rollout
 from tirelay.train.learners.optim import FlatAdam
 from tirelay.train.networks.actions import ActionMap
@@ -85,6 +86,10 @@ class MAPPO(LaneProcesses, PopulationLearner):
         self.ro = Rollout.zeros(S, N, T, Wr, D, Ds, self.A)
         self._episode_buffers()
         self.env_act = torch.zeros(S * (j1 - j0), N, self.A, dtype=torch.float32)
+        # lane processes that each train their own members (member_lanes.py), else they split rows
+        self.member_ranges = (member_split(self, lanes) if self.processes and tc.lane_split == "members"
+                              else None)
+        self._member_lane: MemberLane | None = None
         if _worker is not None:
             self._adopt_block(_worker[1])  # a worker: no optimiser, its parameters are main's
             return
@@ -236,20 +241,28 @@ class MAPPO(LaneProcesses, PopulationLearner):
                      v_old=self.value_norm.normalize(v_old.reshape(S * C, -1)), explained=explained)
 
     def _loss(self, b: "Batch", mb_a: torch.Tensor, mb_c: torch.Tensor, cnt: torch.Tensor, n_c: int,
-              entropy: bool) -> tuple[torch.Tensor, dict]:
+              entropy: bool, actor=None, critic=None) -> tuple[torch.Tensor, dict]:
         """A minibatch's loss, or a part's share of it: the sum over members of per-member mean losses
         on actor rows mb_a (P_a, m) and critic rows mb_c (S, m'), with the means over the whole minibatch
         (cnt (P_a,) alive actor samples, n_c critic rows), so the parts' losses add up to the minibatch's;
-        the entropy bonus with `entropy`. Returns the loss and the per-member diagnostics."""
+        the entropy bonus with `entropy`. Returns the loss and the per-member diagnostics. `actor` and
+        `critic` (a member lane's, member_lanes.py): networks of some members, `b` and the rows theirs;
+        either may be None (no such members), else the learner's own."""
         tc = self.tc
-        rows = Rows(mb_a, b.obs.shape[1])  # every actor tensor's rows: one flat index, one call
-        fields = [b.mask, b.act, b.obs, b.logp, b.adv] + ([] if b.weight is None else [b.weight])
-        m, act, obs, logp_old, adv, *weight = rows.many(*fields)
-        weight = weight[0] if weight else None
-        agent = (mb_a // (self.T * self.Wr)) if self.actor.shared else None
-        loss, policy_loss, approx_kl, clip_frac = policy_head(
-            act, self.actor.mean(obs, agent), self.actor.log_std, logp_old, adv, m, weight, cnt, tc.clip,
-            tc.ent_coef, entropy)
+        actor, critic = (self.actor, self.critic) if actor is None and critic is None else (actor, critic)
+        loss, diag = torch.zeros(()), {}
+        if actor is not None:
+            rows = Rows(mb_a, b.obs.shape[1])  # every actor tensor's rows: one flat index, one call
+            fields = [b.mask, b.act, b.obs, b.logp, b.adv] + ([] if b.weight is None else [b.weight])
+            m, act, obs, logp_old, adv, *weight = rows.many(*fields)
+            weight = weight[0] if weight else None
+            agent = (mb_a // (self.T * self.Wr)) if actor.shared else None
+            loss, policy_loss, approx_kl, clip_frac = policy_head(
+                act, actor.mean(obs, agent), actor.log_std, logp_old, adv, m, weight, cnt, tc.clip,
+                tc.ent_coef, entropy)
+            diag = {"policy_loss": policy_loss, "approx_kl": approx_kl, "clip_frac": clip_frac}
+        if critic is None:
+            return loss, diag
 
         C = self.n_critics
         rows_c = Rows(mb_c, b.state.shape[1])
@@ -258,14 +271,14 @@ class MAPPO(LaneProcesses, PopulationLearner):
         rows_v = rows_c if C == 1 else Rows(mb_c.repeat_interleave(C, 0), b.state.shape[1])
         if C > 1:
             x = x[:, None].expand(-1, C, -1, -1).reshape(-1, x.shape[1], x.shape[2])
-        v = self.critic(x)
+        v = critic(x)
         if tc.value_clip > 0:
             R, vo = rows_v.many(b.ret, b.v_old)
         else:
             R, vo = rows_v(b.ret), None
         value_loss = value_head(v, R, vo, tc.value_clip, n_c)
-        diag = {"policy_loss": policy_loss, "value_loss": value_loss.detach(), "approx_kl": approx_kl,
-                "clip_frac": clip_frac}
+        diag["value_loss"] = value_loss.detach()
+        diag = {k: diag[k] for k in ("policy_loss", "value_loss", "approx_kl", "clip_frac") if k in diag}
         return loss + value_loss.sum(), diag
 
     def _minibatch_grads(self, b: "Batch", mb_a: torch.Tensor, mb_c: torch.Tensor, cnt: torch.Tensor | None = None
@@ -336,7 +349,9 @@ class MAPPO(LaneProcesses, PopulationLearner):
         self.opt.param_groups[1]["lr"] = tc.critic_lr * frac
         sums: dict[str, torch.Tensor] = {}
         n_mb = 0
-        for _ in range(tc.epochs):
+        if self._member_lane is not None:
+            sums, n_mb = self._member_epochs(b, (tc.lr * frac, tc.critic_lr * frac)), tc.epochs * tc.minibatches
+        for _ in range(tc.epochs if self._member_lane is None else 0):
             perm_c, perm_a = self._permutations(b.obs.shape[1], b.state.shape[1])
             mbs_a = torch.tensor_split(perm_a, tc.minibatches, dim=1)
             for mb_c, mb_a, cnt in zip(torch.tensor_split(perm_c, tc.minibatches, dim=1), mbs_a,
@@ -397,6 +412,7 @@ class MAPPO(LaneProcesses, PopulationLearner):
         self.actor.load_state_dict(d["actor"])
         self.critic.load_state_dict(d["critic"])
         self.opt.load_state_dict(d["optimizer"])
+        self._scatter_member_moments()
         self.value_norm.load_state_dict(d["value_norm"])
         for g, st in zip(self.gens, d["generators"], strict=True):
             g.set_state(st)

@@ -9,6 +9,7 @@ import torch
 from tirelay.env import BUFFER_DTYPES, RelayEnv, region_view
 from tirelay.kernels.layout import Layout
 from tirelay.train.learners.lanes import LaneWorkers, SharedBlock, dtype_name
+from tirelay.train.learners.member_lanes import MemberLane
 from tirelay.train.learners.ppo_data import Batch, Rollout
 
 # worlds per replica below which `make_learner` keeps the lanes on threads: with fewer rows per call,
@@ -45,11 +46,17 @@ class LaneProcesses:
                   ("batch.ret", (S * C, T * Wr), "float32"), ("batch.v_old", (S * C, T * Wr), "float32"),
                   ("cnt", (Pa,), "float32"), ("params", (sum(p.numel() for p in self._params),), "float32")]
         rows_a, rows_c = -(-Ba // tc.minibatches), -(-T * Wr // tc.minibatches)  # the largest minibatch
+        if self.member_ranges is not None:  # every epoch's shuffles, drawn by main
+            specs += [("perm_a", (tc.epochs, Pa, Ba), "int64"), ("perm_c", (tc.epochs, S, T * Wr), "int64")]
         for k in range(1, self.lanes):
             j0, j1 = self.world_lanes[k]
-            specs += [(f"pa{k}", (Pa, rows_a), "int64"), (f"pc{k}", (S, rows_c), "int64"),
-                      (f"grad{k}", (sum(p.numel() for p in self._params),), "float32"),
-                      (f"has{k}", (len(self._params),), "bool")]
+            if self.member_ranges is None:
+                specs += [(f"pa{k}", (Pa, rows_a), "int64"), (f"pc{k}", (S, rows_c), "int64"),
+                          (f"grad{k}", (sum(p.numel() for p in self._params),), "float32"),
+                          (f"has{k}", (len(self._params),), "bool")]
+            else:  # its members' Adam moments, where main's checkpoints read them
+                specs += [(f"moments{k}", (2 * sum(x.numel() for x in self._lane_slices(k, self._params)),),
+                           "float32")]
             sizes = Layout(self.env_config, S * (j1 - j0)).sizes
             specs += [(f"env{k}.{b}", (n,), dtype_name(BUFFER_DTYPES[b])) for b, n in sizes.items()]
         return specs
@@ -61,10 +68,14 @@ class LaneProcesses:
         self.ro = Rollout(**{f: block[f"ro.{f}"] for f in self.ro.fields()})
         self.done, self.ep_terms = block["done"], block["ep_terms"]
         self.ep = {k: block[f"ep.{k}"] for k in self.ep}
-        self._grad_slots = {k: self._param_views(block[f"grad{k}"]) for k in range(1, self.lanes)}
+        if self.member_ranges is None:
+            self._grad_slots = {k: self._param_views(block[f"grad{k}"]) for k in range(1, self.lanes)}
         if self.lane > 0:
             for p, view in zip(self._params, self._param_views(block["params"])):
                 p.data = view
+            if self.member_ranges is not None:
+                self._member_lane = MemberLane(self, *self.member_ranges[self.lane],
+                                               moments=self._moment_slot(self.lane))
         Pa, D = self.actor.pop, self.ro.obs.shape[-1]
         self._shared_batch = Batch(
             obs=self.ro.obs.view(Pa, -1, D), act=self.ro.act.view(Pa, -1, self.A), logp=self.ro.logp.view(Pa, -1),
@@ -84,8 +95,81 @@ class LaneProcesses:
         block = SharedBlock(self._block_specs())
         self._adopt_block(block)
         self._publish_params()
+        if self.member_ranges is not None:  # main's lane steps its members on the optimiser's own moments
+            self.opt.init_state()
+            self._member_lane = MemberLane(self, *self.member_ranges[0], moments=self._lane_slices(0, self._opt_moments()))
         setup = {"env_config": self.env_config.to_dict(), "tc": self.tc.to_dict(), "lanes": self.lanes}
         self._workers = LaneWorkers(self, self.lanes, setup, block)
+
+    # ---------------------------------------------------------- lanes by member (member_lanes.py)
+    def _lane_slices(self, k: int, tensors: list) -> list:
+        """Lane k's members' slices of per-parameter tensors (in `_params` order, or pairs of them),
+        the parameters without its members left out."""
+        (a0, a1), (c0, c1) = self.member_ranges[k]
+        n_actor = len(list(self.actor.parameters()))
+        out = []
+        for i, t in enumerate(tensors):
+            lo, hi = (a0, a1) if i < n_actor else (c0, c1)
+            if hi > lo:
+                out.append(tuple(x[lo:hi] for x in t) if isinstance(t, tuple) else t[lo:hi])
+        return out
+
+    def _moment_slot(self, k: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """Worker k's Adam moments (exp_avg, exp_avg_sq) per parameter slice, views of its block slot."""
+        shapes = [x.shape for x in self._lane_slices(k, self._params)]
+        flat = self._block[f"moments{k}"]
+        half = flat.numel() // 2
+        views, off = [], 0
+        for shape in shapes:
+            n = torch.Size(shape).numel()
+            views.append((flat[off:off + n].view(shape), flat[half + off:half + off + n].view(shape)))
+            off += n
+        return views
+
+    def _member_epochs(self, b: "Batch", lrs: tuple[float, float]) -> dict[str, torch.Tensor]:
+        """The PPO epochs with each lane on its own members: main draws every epoch's shuffles into the
+        block, the lanes run them at once, main takes the workers' members' parameters back and
+        puts the per-member diagnostics (sums over minibatches) together in member order."""
+        tc, block = self.tc, self._block
+        perms = [self._permutations(b.obs.shape[1], b.state.shape[1]) for _ in range(tc.epochs)]
+        for e, (perm_c, perm_a) in enumerate(perms):
+            block["perm_c"][e].copy_(perm_c)
+            block["perm_a"][e].copy_(perm_a)
+        steps = self.opt.flat_steps()
+        for k in range(1, self.lanes):
+            self._workers.send(k, {"cmd": "update", "lrs": list(lrs), "steps": steps})
+        parts = [self._member_lane.update(b, perms, lrs, steps)]
+        for k in range(1, self.lanes):
+            reply = self._workers.receive(k)
+            parts.append({name: torch.tensor(vals, dtype=torch.float32) for name, vals in reply["sums"].items()})
+        self.opt.advance_steps(tc.epochs * tc.minibatches)
+        with torch.no_grad():  # the workers stepped their members in the block: into main's networks and optimiser
+            shared = self._param_views(block["params"])
+            moments = self._opt_moments()
+            for k in range(1, self.lanes):
+                for mine, theirs in zip(self._lane_slices(k, self._params), self._lane_slices(k, shared)):
+                    mine.data.copy_(theirs)
+                for (m, v), (ms, vs) in zip(self._lane_slices(k, moments), self._moment_slot(k)):
+                    m.copy_(ms)
+                    v.copy_(vs)
+        # in one lane's key order; each value from the lanes with such members, in member order
+        order = ("policy_loss", "value_loss", "approx_kl", "clip_frac", "actor_grad_norm", "critic_grad_norm")
+        return {name: torch.cat([part[name] for part in parts if name in part]) for name in order}
+
+    def _opt_moments(self) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        """(exp_avg, exp_avg_sq) of every parameter in the optimiser's state (views of its buffers)."""
+        return [(st["exp_avg"], st["exp_avg_sq"]) for st in (self.opt.state[p] for p in self._params)]
+
+    def _scatter_member_moments(self) -> None:
+        """The optimiser's state (just loaded) into the workers' moment slots."""
+        if self._workers is None or self.member_ranges is None:
+            return
+        self.opt.init_state()
+        with torch.no_grad():
+            for k in range(1, self.lanes):
+                for (m, v), (ms, vs) in zip(self._lane_slices(k, self._opt_moments()), self._moment_slot(k)):
+                    ms.copy_(m)
+                    vs.copy_(v)
 
     def _publish_params(self) -> None:
         """The parameters into the block, where the workers' networks read them."""
@@ -114,6 +198,11 @@ class LaneProcesses:
         if cmd == "collect":
             with torch.no_grad():
                 return {"env_s": self._rollout(msg["eps"])}
+        if cmd == "update":
+            block = self._block
+            perms = list(zip(block["perm_c"], block["perm_a"]))
+            sums = self._member_lane.update(self._shared_batch, perms, tuple(msg["lrs"]), msg["steps"])
+            return {"sums": {name: v.tolist() for name, v in sums.items()}}
         if cmd == "grads":
             k, block = self.lane, self._block
             grads, diag = self._part_grads(self._shared_batch, block[f"pa{k}"][:, :msg["ma"]],

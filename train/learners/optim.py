@@ -150,6 +150,30 @@ class FlatAdam(torch.optim.Adam):
         flat.grad.mul_(scale.index_select(0, flat.member_of))
         return norm
 
+    def init_state(self) -> None:
+        """Every parameter's state as views of the buffers now, as the first step would make it
+        (for those who step slices of the parameters themselves: MAPPO's member lanes)."""
+        for flat in self._flat:
+            if flat is None:
+                raise ValueError("init_state needs every parameter group on the flat path")
+            for k, p in enumerate(flat.params):
+                if self.state[p].get("exp_avg") is None:
+                    self.state[p] = flat.state_for(k)
+            flat.has_state = True
+
+    def flat_steps(self) -> float:
+        """The step count every parameter shares (ValueError where they differ)."""
+        counts = {c for flat in self._flat for c in flat.steps.tolist()}
+        if len(counts) != 1:
+            raise ValueError(f"the parameters' step counts differ: {sorted(counts)}")
+        return counts.pop()
+
+    def advance_steps(self, n: int) -> None:
+        """Count n steps taken outside `step` (one float32 add each, as `step` counts them)."""
+        for flat in self._flat:
+            for _ in range(n):
+                flat.steps.add_(torch.tensor(1.0), alpha=1.0)
+
     def step(self, closure=None):
         if closure is not None:  # torch's semantics for a closure
             return super().step(closure)
