@@ -11,7 +11,7 @@ import torch
 from tirelay.config import RelayConfig
 from tirelay.train.config import TrainConfig
 from tirelay.train.learners.mappo import MAPPO
-from tirelay.train.learners.member_lanes import MemberLane, member_batch, member_split, member_view
+from tirelay.train.learners.member_lanes import MemberLane, lane_slices, member_batch, member_split, member_view
 from tirelay.train.learners.ppo_data import Batch
 
 ENV = RelayConfig(n_uavs=3, n_ground=3, max_steps=10, nfz_mode="destroy", n_nfz=6, battery_mah=400.0)
@@ -88,11 +88,8 @@ def test_a_lanes_clip_and_adam_steps_are_flat_adams_on_its_members(n_uavs, seeds
     whole, split = MAPPO(env, tc), MAPPO(env, tc)
     split.opt.init_state()
     moments = [(st["exp_avg"], st["exp_avg_sq"]) for st in (split.opt.state[p] for p in split._params)]
-    lanes = []
-    for ranges in member_split(split, 2):
-        lane = MemberLane(split, *ranges)
-        lane.moments = lane.moment_slices([m for m, _ in moments], [v for _, v in moments])
-        lanes.append(lane)
+    lanes = [MemberLane(split, *ranges, moments=lane_slices(split, *ranges, moments))
+             for ranges in member_split(split, 2)]
     gen = torch.Generator().manual_seed(1)
     clipped = 0
     for step in range(30):

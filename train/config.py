@@ -206,12 +206,12 @@ class TrainConfig:
     """Also write TensorBoard events (needs the tensorboard package)."""
     threads: int = 1
     """Threads for training (0 = torch's default intra-op threads, one per core; -1 = auto: 2 when
-    the machine is otherwise idle, else 1). MAPPO and Mix-Greedy MAPPO with 2+ split each minibatch's
-    gradient over that many update lanes of one torch thread each (the same loss summed in another
-    order), by default lane processes that also share the rollout's worlds (lanes_in); MASAC and
-    MADDPG use them as torch intra-op threads. 1 by default: bit-reproducible, and
-    with more, threads compete with the simulator's and other jobs (torch's intra-op threads were
-    5.6-8.7x slower on a shared 2-core machine, docs/training.md)."""
+    the machine is otherwise idle, else 1). MAPPO and Mix-Greedy MAPPO with 2+ split the update over
+    that many lanes of one torch thread each, by default lane processes that also share the rollout's
+    worlds (lanes_in) and each train their own actors and critics (lane_split: the same bits as one
+    thread); MASAC and MADDPG use them as torch intra-op threads. 1 by default: with more, threads
+    compete with the simulator's and other jobs (torch's intra-op threads were 5.6-8.7x slower on a
+    shared 2-core machine, docs/training.md)."""
     lanes_in: str = "processes"
     """Where MAPPO's update lanes (threads >= 2) run: "processes" (each lane a process of one torch
     thread that also steps its share of the worlds in the rollout) or "threads" (threads of this

@@ -1,9 +1,9 @@
-"""Where MAPPO's update on two lane processes spends a minibatch (docs/training.md, "The tanh through
-the sigmoid", the issue's standing): main's own part, its wait for the worker's part, the rest of the
-minibatch gradient (rows into the shared block, the sum of the parts), then the per-member clip of both
-groups, the Adam step and publishing the parameters; and the update's once-per-iteration training
-batch. Medians over 12 updates of the default recipe (or of `field=value` changes), timed by wrapping
-the learner's own methods:
+"""Where MAPPO's update on two lane processes split by rows (`lane_split = "rows"`) spends a minibatch
+(docs/training.md, "The tanh through the sigmoid", the issue's standing): main's own part, its wait for
+the worker's part, the rest of the minibatch gradient (rows into the shared block, the sum of the
+parts), then the per-member clip of both groups, the Adam step and publishing the parameters; and the
+update's once-per-iteration training batch. Medians over 12 updates of the default recipe (or of
+`field=value` changes), timed by wrapping the learner's own methods:
 
     python docs/examples/update_timeline.py
     python docs/examples/update_timeline.py worlds=1024 rollout_steps=64 minibatches=4
@@ -18,7 +18,7 @@ from tirelay.train.config import TrainConfig
 from tirelay.train.runner import thread_plan
 
 fields = {key: int(value) for key, value in (arg.split("=") for arg in sys.argv[1:])}
-tc = TrainConfig.from_dict({"algo": "mappo", "seeds": 1, "threads": 2, **fields})
+tc = TrainConfig.from_dict({"algo": "mappo", "seeds": 1, "threads": 2, "lane_split": "rows", **fields})
 _, lanes = thread_plan(tc)
 learner = make_learner(RelayConfig(), tc, lanes=lanes)
 if learner._workers is None:

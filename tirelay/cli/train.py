@@ -77,7 +77,8 @@ def register(sub, bench_sub) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="run folder (must be empty or absent unless --resume)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its last checkpoint (only --steps, --checkpoint-every, "
-                        "--tensorboard, --threads, --eval-every and --eval-worlds may change)")
+                        "--tensorboard, --threads, --lanes-in, --lane-split, --eval-every and --eval-worlds "
+                        "may change)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.add_argument("--preset", default="default", choices=sorted(PRESETS),
                    help="a named recipe of train fields, below --config and explicit flags: 'strong' (MAPPO on rich "
@@ -116,10 +117,11 @@ def register(sub, bench_sub) -> None:
                    help="worlds per replica (default: the preset's)")
     b.add_argument("--threads", type=threads_arg, default=1,
                    help="threads, or auto: 2 on an idle machine, else 1 (default 1; 0 = torch's default "
-                        "intra-op threads). MAPPO / Mix-Greedy MAPPO with 2+ split each minibatch over that "
-                        "many update lanes of one torch thread each (processes that also share the rollout's "
-                        "worlds; --set lanes_in=threads for threads of one process); MASAC / MADDPG use them "
-                        "as torch intra-op threads")
+                        "intra-op threads). MAPPO / Mix-Greedy MAPPO with 2+ split the update over that many "
+                        "lanes of one torch thread each (processes that also share the rollout's worlds and each "
+                        "train their own actors and critics; --set lane_split=rows splits each minibatch's rows, "
+                        "--set lanes_in=threads keeps the lanes in one process); MASAC / MADDPG use them as "
+                        "torch intra-op threads")
     b.add_argument("--no-roofline", dest="roofline", action="store_false",
                    help="skip the FLOP count and the batched-GEMM roofline (a few seconds per measurement)")
     finish_command(b, _cmd_bench_train)

@@ -1,5 +1,6 @@
 """MAPPO's lanes in worker processes: each lane steps its own slice of the worlds in the rollout
-and computes its part of every minibatch's gradient, on one torch thread, in its own process.
+and does its share of the update (its own members, or its part of every minibatch's rows), on one
+torch thread, in its own process.
 
 Threads of one process share Python's lock, and every Taichi launch holds it throughout
 (docs/training.md, "Lanes in processes"); processes share nothing but memory. With `lanes`
@@ -8,15 +9,19 @@ lane 0 and starts L - 1 workers (`python -m tirelay.train.learners.lanes`):
 
 - Memory: one file mapped by every lane (`SharedBlock`, in /dev/shm where it exists) holds the
   rollout buffers, the episode records, the training batch, every parameter (main writes them
-  after each Adam step), and for each worker its minibatch rows, its gradients and a copy of its
-  env's state (for checkpoints).
+  after each Adam step, or each lane its own members'), and for each worker its minibatch rows and
+  its gradients (rows) or its members' Adam moments (members), and a copy of its env's state (for
+  checkpoints).
 - Rollout: main draws every random number of the iteration (as with one lane), then every lane
   steps worlds j0..j1-1 of each replica (its own `RelayEnv(..., first_world=j0)`: the same worlds,
   bit for bit, as in one env) with the same policy, into its columns of the shared buffers.
-- Update: each minibatch's rows are split in L parts as for thread lanes (`MAPPO._minibatch_grads`);
-  worker k computes part k into its gradient slot, main sums the parts in part order: the same
-  bits as thread lanes (tests/test_train_lane_processes.py).
-- Messages: one JSON line each way per command (`collect`, `grads`, `save_env`, `load_env`) over
+- Update: by default each lane trains its own members of the population (actors and critics) on
+  every row, clips and steps them itself, and the lanes meet once per update (`member_lanes.py`: the
+  same bits as one thread); else (`lane_split = "rows"`, or members that do not split evenly) each
+  minibatch's rows are split in L parts as for thread lanes (`MAPPO._minibatch_grads`); worker k
+  computes part k into its gradient slot, main sums the parts in part order: the same bits as thread
+  lanes (tests/test_train_lane_processes.py).
+- Messages: one JSON line each way per command (`collect`, `update`, `grads`, `save_env`, `load_env`) over
   the worker's stdin and a private copy of its stdout; closing its stdin stops it. A worker ignores Ctrl-C (its
   own session; main stops at an iteration boundary and checkpoints) and exits when main's end of
   the pipe closes, so no worker outlives its learner. A worker's error comes back as its traceback,

@@ -347,11 +347,25 @@ class MAPPO(LaneProcesses, PopulationLearner):
         frac = self._lr_frac()
         self.opt.param_groups[0]["lr"] = tc.lr * frac
         self.opt.param_groups[1]["lr"] = tc.critic_lr * frac
+        if self._member_lane is not None:  # lane processes, each on its own members (member_lanes.py)
+            sums = self._member_epochs(b, (tc.lr * frac, tc.critic_lr * frac))
+        else:
+            sums = self._epochs(b)
+        n_mb = tc.epochs * tc.minibatches
+        self.iteration += 1
+        out = {k: self._per_replica(v / n_mb) for k, v in sums.items()}
+        out["entropy"] = self._per_replica(self.actor.entropy().detach())
+        out["explained_var"] = b.explained
+        out["eps"] = self.ro.eps_t[-1].expand(self.S).clone()
+        self.timings["update"] += time.perf_counter() - t0
+        return out
+
+    def _epochs(self, b: "Batch") -> dict[str, torch.Tensor]:
+        """The PPO epochs, every member in every minibatch (its gradient in lanes of rows where there
+        are lanes); the diagnostics' sums over the minibatches."""
+        tc = self.tc
         sums: dict[str, torch.Tensor] = {}
-        n_mb = 0
-        if self._member_lane is not None:
-            sums, n_mb = self._member_epochs(b, (tc.lr * frac, tc.critic_lr * frac)), tc.epochs * tc.minibatches
-        for _ in range(tc.epochs if self._member_lane is None else 0):
+        for _ in range(tc.epochs):
             perm_c, perm_a = self._permutations(b.obs.shape[1], b.state.shape[1])
             mbs_a = torch.tensor_split(perm_a, tc.minibatches, dim=1)
             for mb_c, mb_a, cnt in zip(torch.tensor_split(perm_c, tc.minibatches, dim=1), mbs_a,
@@ -366,14 +380,7 @@ class MAPPO(LaneProcesses, PopulationLearner):
                     self._publish_params()
                 for k, v in diag.items():
                     sums[k] = sums[k] + v if k in sums else v.clone()
-                n_mb += 1
-        self.iteration += 1
-        out = {k: self._per_replica(v / n_mb) for k, v in sums.items()}
-        out["entropy"] = self._per_replica(self.actor.entropy().detach())
-        out["explained_var"] = b.explained
-        out["eps"] = self.ro.eps_t[-1].expand(self.S).clone()
-        self.timings["update"] += time.perf_counter() - t0
-        return out
+        return sums
 
     def _alive_counts(self, b: "Batch", mbs_a: list[torch.Tensor] | tuple[torch.Tensor, ...]) -> list[torch.Tensor]:
         """(P_a,) alive actor samples of each minibatch (at least 1), one gather for all of them: the

@@ -9,7 +9,7 @@ import torch
 from tirelay.env import BUFFER_DTYPES, RelayEnv, region_view
 from tirelay.kernels.layout import Layout
 from tirelay.train.learners.lanes import LaneWorkers, SharedBlock, dtype_name
-from tirelay.train.learners.member_lanes import MemberLane
+from tirelay.train.learners.member_lanes import MemberLane, lane_slices
 from tirelay.train.learners.ppo_data import Batch, Rollout
 
 # worlds per replica below which `make_learner` keeps the lanes on threads: with fewer rows per call,
@@ -103,16 +103,8 @@ class LaneProcesses:
 
     # ---------------------------------------------------------- lanes by member (member_lanes.py)
     def _lane_slices(self, k: int, tensors: list) -> list:
-        """Lane k's members' slices of per-parameter tensors (in `_params` order, or pairs of them),
-        the parameters without its members left out."""
-        (a0, a1), (c0, c1) = self.member_ranges[k]
-        n_actor = len(list(self.actor.parameters()))
-        out = []
-        for i, t in enumerate(tensors):
-            lo, hi = (a0, a1) if i < n_actor else (c0, c1)
-            if hi > lo:
-                out.append(tuple(x[lo:hi] for x in t) if isinstance(t, tuple) else t[lo:hi])
-        return out
+        """Lane k's members' slices of per-parameter tensors (member_lanes.lane_slices)."""
+        return lane_slices(self, *self.member_ranges[k], tensors)
 
     def _moment_slot(self, k: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
         """Worker k's Adam moments (exp_avg, exp_avg_sq) per parameter slice, views of its block slot."""

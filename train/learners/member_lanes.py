@@ -60,6 +60,18 @@ def member_split(learner, lanes: int) -> list[tuple[tuple[int, int], tuple[int, 
     return [((min(a, Pa), min(b, Pa)), (max(a, Pa) - Pa, max(b, Pa) - Pa)) for a, b in zip(cuts, cuts[1:])]
 
 
+def lane_slices(learner, actors: tuple[int, int], critics: tuple[int, int], tensors: list) -> list:
+    """These members' slices of per-parameter tensors (in `learner._params` order: the actor's, then
+    the critic's; tensors or tuples of them), the parameters with none of these members left out."""
+    n_actor = len(list(learner.actor.parameters()))
+    out = []
+    for i, t in enumerate(tensors):
+        lo, hi = actors if i < n_actor else critics
+        if hi > lo:
+            out.append(tuple(x[lo:hi] for x in t) if isinstance(t, tuple) else t[lo:hi])
+    return out
+
+
 def member_view(net: Actor | Critic, lo: int, hi: int) -> Actor | Critic | None:
     """`net` restricted to members lo..hi-1: its parameters are views of theirs (an in-place step of
     one is a step of the other); None for an empty range."""
@@ -98,17 +110,6 @@ class MemberLane:
                                                             for p in self.params]
         self.steps = torch.zeros((), dtype=torch.float32)  # Adam's count, as FlatAdam keeps it
 
-    def moment_slices(self, exp_avg: list[torch.Tensor], exp_avg_sq: list[torch.Tensor]
-                      ) -> list[tuple[torch.Tensor, torch.Tensor]]:
-        """This lane's slices of whole-population moments (per parameter, actor's then critic's)."""
-        n_actor = len(list(self.learner.actor.parameters()))
-        out = []
-        for k, (m, v) in enumerate(zip(exp_avg, exp_avg_sq)):
-            lo, hi = self.actors if k < n_actor else self.critics
-            if hi > lo:
-                out.append((m[lo:hi], v[lo:hi]))
-        return out
-
     def update(self, b: Batch, perms: list[tuple[torch.Tensor, torch.Tensor]], lrs: tuple[float, float],
                steps: float) -> dict[str, torch.Tensor]:
         """Every epoch's minibatches (perms: per epoch (critic, actor) shuffles of every member) on this
@@ -119,10 +120,11 @@ class MemberLane:
         self.steps.fill_(steps)
         sums: dict[str, torch.Tensor] = {}
         for perm_c, perm_a in perms:
-            mbs_a = torch.tensor_split(perm_a, tc.minibatches, dim=1)
-            counts = L._alive_counts(b, mbs_a)
+            mbs_a = [mb[a0:a1] for mb in torch.tensor_split(perm_a, tc.minibatches, dim=1)]
+            # the alive samples of its actors (whole numbers: the same bits as counted for all)
+            counts = L._alive_counts(mine, mbs_a) if self.actor is not None else [None] * len(mbs_a)
             for mb_c, mb_a, cnt in zip(torch.tensor_split(perm_c, tc.minibatches, dim=1), mbs_a, counts):
-                loss, diag = L._loss(mine, mb_a[a0:a1], mb_c[c0:c1], cnt[a0:a1], mb_c.shape[1], True,
+                loss, diag = L._loss(mine, mb_a, mb_c[c0:c1], cnt, mb_c.shape[1], True,
                                      actor=self.actor, critic=self.critic)
                 grads = list(torch.autograd.grad(loss, self.params))
                 norms = self._clip(grads, tc.max_grad_norm)
