@@ -88,15 +88,21 @@ MIXTURE = dict(algo="mixgreedy", eps_correction="mixture", critic_per_agent=True
 @pytest.mark.parametrize("variant, lanes", [(dict(), 2), (MIXTURE, 2), (dict(share_policy=True, value_clip=0.2), 3)])
 def test_lane_processes_split_by_rows_give_the_thread_lanes_bits(variant, lanes):
     tc = TrainConfig(**{**BASE, **variant, "lane_split": "rows"})
-    threads, procs = MAPPO(ENV, tc, lanes=lanes), MAPPO(ENV, tc, lanes=lanes, processes=True)
+    procs = MAPPO(ENV, tc, lanes=lanes, processes=True)
+    assert procs.world_lanes == world_slices(32, lanes) and len(procs._workers.workers) == lanes - 1
+    assert procs.member_ranges is None
+    assert_trains_as(MAPPO(ENV, tc, lanes=lanes), procs)
+
+
+def assert_trains_as(reference: MAPPO, procs: MAPPO) -> None:
+    """Three iterations of both: the same metrics (episodes finished), parameters and Adam state; then
+    the lane processes closed."""
     try:
-        assert procs.world_lanes == world_slices(32, lanes) and len(procs._workers.workers) == lanes - 1
-        assert procs.member_ranges is None
         for _ in range(3):
-            mt, mp = threads.iterate(), procs.iterate()
-            assert mt.keys() == mp.keys() and all(same(mt[k], mp[k]) for k in mt)
+            mr, mp = reference.iterate(), procs.iterate()
+            assert mr.keys() == mp.keys() and all(same(mr[k], mp[k]) for k in mr)
         assert float(mp["episodes"].sum()) > 0
-        assert_same_learners(threads, procs)
+        assert_same_learners(reference, procs)
     finally:
         procs.close()
 
@@ -109,16 +115,9 @@ def test_lane_processes_split_by_rows_give_the_thread_lanes_bits(variant, lanes)
     (dict(share_policy=True, value_clip=0.2), 3, [((0, 1), (0, 0)), ((1, 2), (0, 0)), ((2, 2), (0, 2))])])
 def test_lane_processes_split_by_member_give_one_threads_bits(variant, lanes, ranges):
     tc = TrainConfig(**{**BASE, **variant})
-    one, procs = MAPPO(ENV, tc), MAPPO(ENV, tc, lanes=lanes, processes=True)
-    try:
-        assert procs.member_ranges == ranges
-        for _ in range(3):
-            m1, mp = one.iterate(), procs.iterate()
-            assert m1.keys() == mp.keys() and all(same(m1[k], mp[k]) for k in m1)
-        assert float(mp["episodes"].sum()) > 0
-        assert_same_learners(one, procs)
-    finally:
-        procs.close()
+    procs = MAPPO(ENV, tc, lanes=lanes, processes=True)
+    assert procs.member_ranges == ranges
+    assert_trains_as(MAPPO(ENV, tc), procs)
 
 
 def test_members_that_do_not_split_evenly_split_rows():
