@@ -43,9 +43,12 @@ def test_a_member_view_shares_the_populations_parameters():
     assert sub.pop == sub.mlp.pop == 3
     for p_sub, p in zip(sub.parameters(), learner.actor.parameters()):
         assert p_sub.data_ptr() == p[2:5].data_ptr() and p_sub.shape == p[2:5].shape
+    before = learner.actor.log_std.detach().clone()
     with torch.no_grad():
-        sub.log_std.add_(1.0)  # a step of the view is a step of the population
-    assert torch.equal(learner.actor.log_std[2:5], sub.log_std) and not torch.equal(learner.actor.log_std[:2], sub.log_std[:2])
+        sub.log_std.add_(1.0)  # a step of the view is a step of the population's members 2-4, of no other
+    after = learner.actor.log_std.detach()
+    assert torch.equal(after[2:5], before[2:5] + 1.0) and torch.equal(after[2:5], sub.log_std)
+    assert torch.equal(after[:2], before[:2]) and torch.equal(after[5:], before[5:])
     obs = torch.randn(learner.actor.pop, 64, learner.env.obs_dim)
     with torch.no_grad():
         assert torch.equal(sub.mean(obs[2:5]), learner.actor.mean(obs)[2:5])

@@ -21,7 +21,8 @@ ROUNDS = 16
 fields = {key: (int(value) if value.isdigit() else value) for key, value in (arg.split("=") for arg in sys.argv[1:])}
 tc = TrainConfig.from_dict({"algo": "mappo", "seeds": 1, "threads": 2, **fields})
 _, lanes = thread_plan(tc)
-learners = {split: make_learner(RelayConfig(), tc.replace(lane_split=split), lanes=lanes) for split in ("members", "rows")}
+learners = {split: make_learner(RelayConfig(), tc.replace(lane_split=split), lanes=lanes)
+            for split in ("members", "rows")}
 if learners["members"].member_ranges is None:
     sys.exit("these settings split rows either way (member_lanes.member_split)")
 times: dict[str, list[float]] = {split: [] for split in learners}
@@ -39,4 +40,5 @@ finally:
         learner.close()
 med = {split: 1e3 * statistics.median(v) for split, v in times.items()}
 print(f"{tc.algo}, members {learners['members'].member_ranges}: an update split by rows {med['rows']:.1f} ms, "
-      f"by members {med['members']:.1f} ms (medians of {ROUNDS - 2}); rows / members {med['rows'] / med['members']:.3f}")
+      f"by members {med['members']:.1f} ms (medians of {ROUNDS - 2}); "
+      f"rows / members {med['rows'] / med['members']:.3f}")

@@ -97,7 +97,8 @@ class LaneProcesses:
         self._publish_params()
         if self.member_ranges is not None:  # main's lane steps its members on the optimiser's own moments
             self.opt.init_state()
-            self._member_lane = MemberLane(self, *self.member_ranges[0], moments=self._lane_slices(0, self._opt_moments()))
+            self._member_lane = MemberLane(self, *self.member_ranges[0],
+                                           moments=self._lane_slices(0, self._opt_moments()))
         setup = {"env_config": self.env_config.to_dict(), "tc": self.tc.to_dict(), "lanes": self.lanes}
         self._workers = LaneWorkers(self, self.lanes, setup, block)
 
