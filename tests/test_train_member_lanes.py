@@ -5,6 +5,7 @@ one thread, and their checkpoints: tests/test_train_lane_processes.py.)"""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -114,7 +115,7 @@ def test_a_lanes_clip_and_adam_steps_are_flat_adams_on_its_members(n_uavs, seeds
                 assert torch.equal(got[0], norms[0][a0:a1])
             if c1 > c0:
                 assert torch.equal(got[1], norms[1][c0:c1])
-            lane.steps.fill_(float(step))
+            lane.steps = np.float32(step)
             lane._step(mine, (tc.lr, tc.critic_lr))
         for p, q in zip(whole._params, split._params):
             assert torch.equal(p, q)

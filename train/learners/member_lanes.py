@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
 import torch
 
 from tirelay.train.learners.ppo_data import Batch
@@ -108,7 +109,7 @@ class MemberLane:
         self.params = self.groups[0] + self.groups[1]
         self.moments = moments if moments is not None else [(torch.zeros_like(p), torch.zeros_like(p))
                                                             for p in self.params]
-        self.steps = torch.zeros((), dtype=torch.float32)  # Adam's count, as FlatAdam keeps it
+        self.steps = np.float32(0.0)  # Adam's count, a float32 as FlatAdam keeps it (no tensor to read back)
 
     def update(self, b: Batch, perms: list[tuple[torch.Tensor, torch.Tensor]], lrs: tuple[float, float],
                steps: float) -> dict[str, torch.Tensor]:
@@ -117,7 +118,7 @@ class MemberLane:
         L, tc = self.learner, self.learner.tc
         (a0, a1), (c0, c1) = self.actors, self.critics
         mine = member_batch(b, self.actors, self.critics)
-        self.steps.fill_(steps)
+        self.steps = np.float32(steps)
         sums: dict[str, torch.Tensor] = {}
         for perm_c, perm_a in perms:
             mbs_a = [mb[a0:a1] for mb in torch.tensor_split(perm_a, tc.minibatches, dim=1)]
@@ -163,8 +164,8 @@ class MemberLane:
         tc = self.learner.tc
         beta1, beta2 = 0.9, 0.999  # torch.optim.Adam's defaults, as MAPPO's FlatAdam has them
         with torch.no_grad():
-            self.steps.add_(torch.tensor(1.0), alpha=1.0)
-            n = self.steps.item()
+            self.steps = self.steps + np.float32(1.0)  # float32 arithmetic, as FlatAdam's steps.add_(1.0)
+            n = float(self.steps)
             bias_correction2_sqrt = (1 - beta2 ** n) ** 0.5
             exp_avg = [m for m, _ in self.moments]
             exp_avg_sq = [v for _, v in self.moments]
