@@ -72,7 +72,7 @@ def test_a_lanes_gradients_are_the_populations_on_its_members():
     full = torch.autograd.grad(loss, learner._params)
     n_actor = len(list(learner.actor.parameters()))
     for (a0, a1), (c0, c1) in member_split(learner, 2):
-        lane = MemberLane(learner, (a0, a1), (c0, c1))
+        lane = MemberLane(learner, (a0, a1), (c0, c1), moments=[])  # its networks only: no step
         mine = member_batch(b, (a0, a1), (c0, c1))
         sub_loss, sub_diag = learner._loss(mine, mb_a[a0:a1], mb_c[c0:c1], cnt[a0:a1], mb_c.shape[1], True,
                                            actor=lane.actor, critic=lane.critic)

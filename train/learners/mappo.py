@@ -30,7 +30,7 @@ from tirelay.train.learners.lanes import LaneWorkers, SharedBlock
 from tirelay.train.learners.mappo_lanes import LaneProcesses, world_slices
 from tirelay.train.learners.member_lanes import MemberLane, member_split
 from tirelay.train.learners.ppo_data import Batch, Rollout
-from tirelay.train.learners.optim import FlatAdam
+from tirelay.train.learners.optim import ADAM_BETAS, FlatAdam
 from tirelay.train.networks.actions import ActionMap
 from tirelay.train.networks.models import make_actor, make_critic
 from tirelay.train.networks.nets import Rows, gaussian_log_prob, take
@@ -94,7 +94,8 @@ class MAPPO(LaneProcesses, PopulationLearner):
             self._adopt_block(_worker[1])  # a worker: no optimiser, its parameters are main's
             return
         self.opt = FlatAdam([{"params": list(self.actor.parameters()), "lr": tc.lr},
-                             {"params": list(self.critic.parameters()), "lr": tc.critic_lr}], eps=tc.adam_eps)
+                             {"params": list(self.critic.parameters()), "lr": tc.critic_lr}], eps=tc.adam_eps,
+                             betas=ADAM_BETAS)
         if self.processes:
             self._start_workers()
 

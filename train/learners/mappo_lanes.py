@@ -135,7 +135,7 @@ class LaneProcesses:
         for k in range(1, self.lanes):
             reply = self._workers.receive(k)
             parts.append({name: torch.tensor(vals, dtype=torch.float32) for name, vals in reply["sums"].items()})
-        self.opt.advance_steps(tc.epochs * tc.minibatches)
+        self.opt.set_steps(float(self._member_lane.steps))  # every lane counted the same steps
         with torch.no_grad():  # the workers stepped their members in the block: into main's networks and optimiser
             shared = self._param_views(block["params"])
             moments = self._opt_moments()

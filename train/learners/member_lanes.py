@@ -22,6 +22,7 @@ import copy
 import numpy as np
 import torch
 
+from tirelay.train.learners.optim import ADAM_BETAS, adam_foreach_
 from tirelay.train.learners.ppo_data import Batch
 from tirelay.train.networks.nets import Actor, Critic
 
@@ -101,14 +102,13 @@ class MemberLane:
     The clip and the step are FlatAdam's (optim.py) on these slices, op for op: the same bits."""
 
     def __init__(self, learner, actors: tuple[int, int], critics: tuple[int, int],
-                 moments: list[tuple[torch.Tensor, torch.Tensor]] | None = None) -> None:
+                 moments: list[tuple[torch.Tensor, torch.Tensor]]) -> None:
         self.learner, self.actors, self.critics = learner, actors, critics
         self.actor = member_view(learner.actor, *actors)
         self.critic = member_view(learner.critic, *critics)
         self.groups = [list(net.parameters()) if net is not None else [] for net in (self.actor, self.critic)]
         self.params = self.groups[0] + self.groups[1]
-        self.moments = moments if moments is not None else [(torch.zeros_like(p), torch.zeros_like(p))
-                                                            for p in self.params]
+        self.moments = moments
         self.steps = np.float32(0.0)  # Adam's count, a float32 as FlatAdam keeps it (no tensor to read back)
 
     def update(self, b: Batch, perms: list[tuple[torch.Tensor, torch.Tensor]], lrs: tuple[float, float],
@@ -160,25 +160,9 @@ class MemberLane:
         return norms
 
     def _step(self, grads: list[torch.Tensor], lrs: tuple[float, float]) -> None:
-        """FlatAdam._flat_step's ops, on each of these parameters (torch's foreach ops: one call a op)."""
-        tc = self.learner.tc
-        beta1, beta2 = 0.9, 0.999  # torch.optim.Adam's defaults, as MAPPO's FlatAdam has them
+        """FlatAdam's step on each of these parameters (optim.adam_foreach_)."""
+        self.steps = self.steps + np.float32(1.0)  # float32 arithmetic, as FlatAdam's steps.add_(1.0)
+        groups = [([p.data for p in group], lr) for group, lr in zip(self.groups, lrs) if group]
         with torch.no_grad():
-            self.steps = self.steps + np.float32(1.0)  # float32 arithmetic, as FlatAdam's steps.add_(1.0)
-            n = float(self.steps)
-            bias_correction2_sqrt = (1 - beta2 ** n) ** 0.5
-            exp_avg = [m for m, _ in self.moments]
-            exp_avg_sq = [v for _, v in self.moments]
-            torch._foreach_lerp_(exp_avg, grads, 1 - beta1)
-            torch._foreach_mul_(exp_avg_sq, beta2)
-            torch._foreach_addcmul_(exp_avg_sq, grads, grads, value=1 - beta2)
-            denom = torch._foreach_sqrt(exp_avg_sq)
-            torch._foreach_div_(denom, bias_correction2_sqrt)
-            torch._foreach_add_(denom, tc.adam_eps)
-            k = 0
-            for group, lr in zip(self.groups, lrs):
-                if group:
-                    step_size = (lr / (1 - beta1 ** n)) * -1
-                    torch._foreach_addcdiv_([p.data for p in group], exp_avg[k:k + len(group)],
-                                            denom[k:k + len(group)], value=step_size)
-                k += len(group)
+            adam_foreach_(groups, grads, [m for m, _ in self.moments], [v for _, v in self.moments],
+                          float(self.steps), ADAM_BETAS, self.learner.tc.adam_eps)

@@ -26,6 +26,32 @@ import torch
 from tirelay.train.networks.nets import clip_grad_norm_per_member
 
 
+ADAM_BETAS = (0.9, 0.999)  # torch.optim.Adam's defaults, which the learners keep
+
+
+def adam_foreach_(groups: list[tuple[list[torch.Tensor], float]], grads: list[torch.Tensor],
+                  exp_avg: list[torch.Tensor], exp_avg_sq: list[torch.Tensor], n: float,
+                  betas: tuple[float, float], eps: float) -> None:
+    """Adam's update after `n` steps, in torch's foreach order, in place: `groups` are (parameters,
+    lr) in the order of the flat lists grads / exp_avg / exp_avg_sq (one tensor each per parameter).
+    Every op but the last runs once on all groups, as their scalars agree; on CPU a foreach op is the
+    plain op per tensor, so a single flat buffer gives torch's bits (FlatAdam) and so do its slices
+    (MAPPO's member lanes)."""
+    beta1, beta2 = betas
+    bias_correction2_sqrt = (1 - beta2 ** n) ** 0.5
+    torch._foreach_lerp_(exp_avg, grads, 1 - beta1)
+    torch._foreach_mul_(exp_avg_sq, beta2)
+    torch._foreach_addcmul_(exp_avg_sq, grads, grads, value=1 - beta2)
+    denom = torch._foreach_sqrt(exp_avg_sq)
+    torch._foreach_div_(denom, bias_correction2_sqrt)
+    torch._foreach_add_(denom, eps)
+    k = 0
+    for params, lr in groups:
+        step_size = (lr / (1 - beta1 ** n)) * -1
+        torch._foreach_addcdiv_(params, exp_avg[k:k + len(params)], denom[k:k + len(params)], value=step_size)
+        k += len(params)
+
+
 class _FlatGroup:
     """One parameter group's buffers: parameters, gradients, moments and step counts, with
     every parameter's slice of them as a view of its shape."""
@@ -168,11 +194,10 @@ class FlatAdam(torch.optim.Adam):
             raise ValueError(f"the parameters' step counts differ: {sorted(counts)}")
         return counts.pop()
 
-    def advance_steps(self, n: int) -> None:
-        """Count n steps taken outside `step` (one float32 add each, as `step` counts them)."""
+    def set_steps(self, count: float) -> None:
+        """Every parameter's step count, for steps taken outside `step` (MAPPO's member lanes)."""
         for flat in self._flat:
-            for _ in range(n):
-                flat.steps.add_(torch.tensor(1.0), alpha=1.0)
+            flat.steps.fill_(count)
 
     def step(self, closure=None):
         if closure is not None:  # torch's semantics for a closure
@@ -195,20 +220,10 @@ class FlatAdam(torch.optim.Adam):
                 if self.state[p].get("exp_avg") is None:
                     self.state[p] = flat.state_for(k)
             flat.has_state = True
-        beta1, beta2 = group["betas"]
-        lr, eps = group["lr"], group["eps"]
         flat.steps.add_(torch.tensor(1.0), alpha=1.0)
         n = flat.steps[0].item()  # the float32 count, as torch's .item() reads it
-        step_size = (lr / (1 - beta1 ** n)) * -1
-        bias_correction2_sqrt = (1 - beta2 ** n) ** 0.5
-        g = flat.grad
-        flat.exp_avg.lerp_(g, 1 - beta1)
-        flat.exp_avg_sq.mul_(beta2)
-        flat.exp_avg_sq.addcmul_(g, g, value=1 - beta2)
-        denom = flat.exp_avg_sq.sqrt()
-        denom.div_(bias_correction2_sqrt)
-        denom.add_(eps)
-        flat.data.addcdiv_(flat.exp_avg, denom, value=step_size)
+        adam_foreach_([([flat.data], group["lr"])], [flat.grad], [flat.exp_avg], [flat.exp_avg_sq], n,
+                      group["betas"], group["eps"])
 
     def _torch_step(self, index: int) -> None:
         """torch's own step for one group (the other groups' gradients hidden from it)."""
