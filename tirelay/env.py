@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from tirelay.branching import check_copy, check_source_env
 from tirelay.config import RelayConfig
 from tirelay.kernels.launch import bind
 from tirelay.kernels.layout import Layout
@@ -153,6 +154,31 @@ class RelayEnv:
         if not finite:
             raise_non_finite(act)  # before any world moved
 
+    def copy_worlds(self, src, dst, from_env: "RelayEnv | None" = None, same_randomness: bool = False) -> None:
+        """Branch worlds: world slot `dst[j]` takes the full state of world `src[j]` of `from_env`
+        (default: this env; another env must have the same config, any number of worlds).
+
+        Everything a step reads is copied (positions, altitudes, batteries, alive flags, GPs and
+        their velocities, zones, explore grid, last powers, step and episode counters, episode
+        accumulators), and so are the current observation, state and last step's outputs, so a
+        clone is its source as of this call. `same_randomness=False`: the clone keeps its slot's
+        own random identity (its env's seed and its world index) and draws a future of its own;
+        `True`: it takes its source's identity too and replays the source's future exactly under
+        the same actions, across resets. `src` and `dst` are integer indices (lists, arrays or
+        tensors) of equal length; each destination appears once; sources may repeat (K clones of
+        one world) and may overlap the destinations (the copy reads the state before the call).
+        """
+        source = self if from_env is None else from_env
+        if from_env is not None:
+            check_source_env(self, from_env)
+        s, d = check_copy(src, dst, source.num_worlds, self.num_worlds)
+        if not len(d):
+            return
+        s_t, d_t = torch.from_numpy(s).to(self.device), torch.from_numpy(d).to(self.device)
+        for name, view in self._views.items():
+            if same_randomness or name not in _RANDOM_IDENTITY:
+                view.index_copy_(0, d_t, source._views[name].index_select(0, s_t))
+
     def profile_step(self, actions: torch.Tensor, phases: int) -> None:
         """The step with only `phases` compiled in (a mask of `tirelay.kernels.world.PH_*`), for
         timing phases (`tirelay bench env --profile`): the result is not a valid step."""
@@ -204,6 +230,9 @@ class RelayEnv:
             return self.__dict__["_views"][name]
         raise AttributeError(f"{type(self).__name__!r} has no attribute {name!r}")
 
+
+# the regions every draw of a world is keyed by, beside its episode and step counters
+_RANDOM_IDENTITY = ("seed", "world_id")
 
 _STATE_VIEWS = ("uav_pos", "uav_alt", "battery_mah", "alive", "power_dbm", "gp_pos", "gp_vel", "gp_speed",
                 "nfz", "nfz_count", "explore", "t", "episode")

@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from tirelay import rng
+from tirelay.branching import check_copy, check_source_env
 from tirelay.config import RelayConfig
 from tirelay.reference_parts import (distance, explore_cell, global_state, inside_any_zone,
                                      link_probs_ug, link_probs_uu, observation, r_comm, r_dist,
@@ -347,6 +348,26 @@ class ReferenceEnv:
         info["episode_nfz_violations"][w] = self._nfz_sum[w]
         info["episode_altitude_m"][w] = _f64(self._alt_sum[w]) / length
         info["episode_p_los"][w] = _f64(self._p_los_sum[w]) / length
+
+    # ------------------------------------------------------------ branching
+
+    # every per-world array of the state (the episode accumulators included)
+    _WORLD_ARRAYS = ("_uav_pos", "_uav_alt", "_battery", "_alive", "_power", "_gp_pos", "_gp_vel", "_gp_speed",
+                     "_covered", "_nfz", "_nfz_count", "_explore", "_t", "_episode", "_ret", "_terms", "_cov_sum",
+                     "_conn_sum", "_energy_sum", "_nfz_sum", "_alt_sum", "_p_los_sum")
+
+    def copy_worlds(self, src, dst, from_env: "ReferenceEnv | None" = None, same_randomness: bool = False) -> None:
+        """`RelayEnv.copy_worlds`: world `dst[j]` takes the full state of world `src[j]` of
+        `from_env` (default this env); with `same_randomness` also its (seed, world id)."""
+        source = self if from_env is None else from_env
+        if from_env is not None:
+            check_source_env(self, from_env)
+        s, d = check_copy(src, dst, source.num_worlds, self.num_worlds)
+        names = self._WORLD_ARRAYS + (("_world_seed", "_world_id") if same_randomness else ())
+        for name in names:
+            getattr(self, name)[d] = getattr(source, name)[s]  # fancy indexing reads a copy first
+        self.obs, self.state = self.obs.clone(), self.state.clone()
+        self.obs[d], self.state[d] = source.obs[s], source.state[s]
 
     # --------------------------------------------------- observation, state
 
