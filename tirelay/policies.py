@@ -14,7 +14,7 @@ import torch
 
 from tirelay.config import RelayConfig
 from tirelay.spec import FSPL_KM_GHZ_DB
-from tirelay.types import POLICIES
+from tirelay.types import ALL_POLICIES
 
 
 class RandomPolicy:
@@ -199,4 +199,8 @@ def make_policy(name: str, config: RelayConfig, seed: int = 0, **kwargs):
         return HoverPolicy(config, seed, **kwargs)
     if name == "heuristic":
         return HeuristicPolicy(config, seed, **kwargs)
-    raise ValueError(f"unknown policy {name!r}; choose one of {POLICIES}")
+    if name == "planner":
+        from tirelay.planner import PlannerPolicy
+
+        return PlannerPolicy(config, seed, **kwargs)
+    raise ValueError(f"unknown policy {name!r}; choose one of {ALL_POLICIES}")

@@ -18,6 +18,7 @@ class EpisodeStats:
     """Per-episode metrics of every finished episode, one tensor (E,) per metric."""
 
     values: dict[str, torch.Tensor]
+    worlds: torch.Tensor | None = None  # (E,) int64: the world each episode ran in (pairs policies' episodes)
 
     @property
     def episodes(self) -> int:
@@ -40,11 +41,15 @@ class EpisodeCollector:
 
     def __init__(self) -> None:
         self._chunks: dict[str, list[torch.Tensor]] = {k: [] for k in EPISODE_METRICS}
+        self._worlds: list[torch.Tensor] = []
 
-    def add(self, info: dict[str, torch.Tensor]) -> int:
+    def add(self, info: dict[str, torch.Tensor], first_world: int = 0) -> int:
+        """Collect the episodes that finished in this step's `info`; world w of this batch is
+        world `first_world + w` of the evaluation."""
         done = info["done"]
         if not bool(done.any()):
             return 0
+        self._worlds.append(done.nonzero()[:, 0].cpu() + first_world)
         c = self._chunks
         c["return"].append(info["episode_return"][done].clone())
         c["length"].append(info["episode_length"][done].float())
@@ -60,7 +65,27 @@ class EpisodeCollector:
         return int(done.sum())
 
     def stats(self) -> EpisodeStats:
-        return EpisodeStats({k: torch.cat(v) if v else torch.zeros(0) for k, v in self._chunks.items()})
+        worlds = torch.cat(self._worlds) if self._worlds else torch.zeros(0, dtype=torch.int64)
+        return EpisodeStats({k: torch.cat(v) if v else torch.zeros(0) for k, v in self._chunks.items()}, worlds)
+
+
+def paired_gain(base: EpisodeStats, other: EpisodeStats, metric: str = "return") -> dict[str, float]:
+    """`other` against `base` on the same worlds (one episode per world in each, as `evaluate`
+    runs them): the mean per-world difference of `metric` with a normal 95% CI half-width, the
+    same relative to base's mean (%), the number of pairs and a two-sided p (paired z test)."""
+    if base.worlds is None or other.worlds is None:
+        raise ValueError("paired_gain needs the episodes' worlds (EpisodeStats from EpisodeCollector)")
+    a = dict(zip(base.worlds.tolist(), base.values[metric].double().tolist()))
+    b = dict(zip(other.worlds.tolist(), other.values[metric].double().tolist()))
+    common = sorted(set(a) & set(b))
+    if len(common) < 2:
+        raise ValueError(f"paired_gain needs episodes of at least 2 common worlds, got {len(common)}")
+    d = torch.tensor([b[w] - a[w] for w in common], dtype=torch.float64)
+    base_mean = float(torch.tensor([a[w] for w in common], dtype=torch.float64).mean())
+    mean, se = float(d.mean()), float(d.std()) / math.sqrt(len(common))
+    p = math.erfc(abs(mean) / se / math.sqrt(2)) if se > 0 else (0.0 if mean else 1.0)
+    return {"diff": mean, "ci95": 1.96 * se, "pct": 100 * mean / base_mean, "pct_ci95": 100 * 1.96 * se / abs(base_mean),
+            "n": len(common), "p": p}
 
 
 def run_policy(env, policy, steps: int, progress: bool = False) -> EpisodeStats:

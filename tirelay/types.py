@@ -7,8 +7,11 @@ from typing import TYPE_CHECKING, NamedTuple
 if TYPE_CHECKING:  # annotations only: importing tirelay (and `tirelay --help`) must not load torch
     import torch
 
-# The built-in policies (tirelay.policies), by name.
+# The built-in reactive policies (tirelay.policies), by name: one cheap call a step.
 POLICIES = ("random", "hover", "heuristic")
+# Every built-in policy: the reactive ones and the planner (tirelay.planner), which simulates
+# futures on branched worlds at every step and costs thousands of world-steps a step.
+ALL_POLICIES = (*POLICIES, "planner")
 
 # The seven reward terms, unweighted, in the order used everywhere (MODEL §7).
 TERM_NAMES = ("r_dist", "r_comm", "r_explore", "p_energy", "p_nfz", "p_hover", "r_uav")

@@ -109,6 +109,40 @@ def load_run_config(args: argparse.Namespace, base=None, train_ok: bool = False)
     return cfg.with_overrides(env), {**table, **train}
 
 
+def add_planner_args(p: argparse.ArgumentParser) -> None:
+    """The planner's knobs (tirelay.planner.PlannerSettings), for `--policy planner`."""
+    g = p.add_argument_group("the planner (--policy planner: model-predictive control on branched worlds; "
+                             "cost = iterations x candidates x futures x horizon simulated world-steps per "
+                             "world and step)")
+    g.add_argument("--plan-candidates", type=count, default=64, metavar="K",
+                   help="candidate plans per world and iteration, >= 2 (default 64)")
+    g.add_argument("--plan-horizon", type=count, default=20, metavar="H", help="steps simulated ahead (default 20)")
+    g.add_argument("--plan-iterations", type=count, default=1, metavar="I",
+                   help="cross-entropy iterations per step (default 1; the search is also carried to the next step)")
+    g.add_argument("--plan-futures", type=count, default=1, metavar="F",
+                   help="simulated futures each plan is scored on (default 1)")
+    g.add_argument("--plan-elite", type=float, default=0.125, metavar="FRAC",
+                   help="fraction of candidates the search refits to (default 0.125)")
+
+
+def planner_knobs(args: argparse.Namespace) -> dict:
+    """PlannerSettings fields from the --plan-* flags."""
+    return {"candidates": args.plan_candidates, "horizon": args.plan_horizon, "iterations": args.plan_iterations,
+            "futures": args.plan_futures, "elite": args.plan_elite}
+
+
+def policy_kwargs(args: argparse.Namespace, name: str) -> dict:
+    """make_policy's keyword arguments for the built-in policy `name`."""
+    return planner_knobs(args) if name == "planner" else {}
+
+
+def planner_line(s: dict) -> str:
+    """What the planner cost, in one line (`s`: its settings, cost and simulated world-steps)."""
+    line = (f"planner: K={s['candidates']} candidates x H={s['horizon']} steps x {s['iterations']} iteration(s) x "
+            f"{s['futures']} future(s) = {s['cost']:,} simulated world-steps per world per step")
+    return line + (f"; {s['simulated_world_steps']:,} in all" if "simulated_world_steps" in s else "")
+
+
 def write_json(path: str | None, payload: dict) -> None:
     """Write `payload` to --json PATH (if given) atomically, and say so."""
     if path:

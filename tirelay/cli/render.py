@@ -8,8 +8,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from tirelay.cli.options import count, finish_command, load_config, write_json
-from tirelay.types import POLICIES
+from tirelay.cli.options import add_planner_args, count, finish_command, load_config, policy_kwargs, write_json
+from tirelay.types import ALL_POLICIES
 
 DEFAULT_OUT = "media/rollout.mp4"
 MAX_WORLDS = 16
@@ -42,7 +42,7 @@ def register(sub, bench_sub) -> None:
     src.add_argument("--checkpoint", metavar="PATH",
                      help="a trained policy (tirelay.train.checkpoint); runs on the config it was trained on, "
                           "changed only by --set")
-    src.add_argument("--policy", choices=POLICIES, help="a built-in policy (default: heuristic)")
+    src.add_argument("--policy", choices=ALL_POLICIES, help="a built-in policy (default: heuristic)")
     p.add_argument("--worlds", type=count, default=4, help=f"worlds to simulate and draw, 1..{MAX_WORLDS} (default 4)")
     p.add_argument("--steps", type=count, default=200, help="steps to run (default 200 = one episode)")
     p.add_argument("--out", metavar="FILE.mp4",
@@ -58,6 +58,7 @@ def register(sub, bench_sub) -> None:
     p.add_argument("--trail", type=count, default=40, help="steps of motion the trails show (default 40; 0: none)")
     p.add_argument("--codec", choices=CODECS, default="auto",
                    help="auto: H.264 if PyAV is installed, else mp4v; h264: fail without PyAV; mp4v: OpenCV")
+    add_planner_args(p)
     finish_command(p, cmd_render, seed="seed of the worlds and of the policy", json=False)
 
     b = bench_sub.add_parser("render", help="frames/s of the renderer, drawing only and drawing + encoding",
@@ -85,7 +86,7 @@ def _load_source(args):
 
     name = args.policy or "heuristic"
     config = load_config(args)
-    return make_policy(name, config, seed=args.seed), config, f"policy {name}"
+    return make_policy(name, config, seed=args.seed, **policy_kwargs(args, name)), config, f"policy {name}"
 
 
 def record(config, policy, worlds: int, steps: int, seed: int, progress: bool = True):

@@ -5,12 +5,12 @@ from __future__ import annotations
 import argparse
 from dataclasses import fields
 
-from tirelay.cli.options import (add_config_args, count, finish_command, load_run_config, positive_count,
-                                  split_overrides, write_json)
+from tirelay.cli.options import (add_config_args, add_planner_args, count, finish_command, load_run_config,
+                                  planner_line, policy_kwargs, positive_count, split_overrides, write_json)
 from tirelay.config import field_docs
 from tirelay.train.config import (ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, LANE_SPLITS, LANES_IN,
                                   PRESETS, PRETRAINS, TANHS, TrainConfig)
-from tirelay.types import POLICIES
+from tirelay.types import ALL_POLICIES
 
 TRAIN_EPILOG = """\
 examples:
@@ -94,12 +94,15 @@ def register(sub, bench_sub) -> None:
                                    "and print mean ± 95% CI (normal over episodes; Student-t over replicas).")
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--checkpoint", metavar="PATH", help="checkpoint.pt or a run folder")
-    g.add_argument("--policy", nargs="+", choices=POLICIES, help="built-in policies")
+    g.add_argument("--policy", nargs="+", choices=ALL_POLICIES,
+                   help="built-in policies, run on the same worlds; with two or more, each is also compared "
+                        "with the first world by world (paired)")
     p.add_argument("--episodes", type=positive_count, default=1000,
                    help="episodes (= fresh worlds) per policy (default 1000)")
     p.add_argument("--replica", default="0", help="which replica of the checkpoint: an index or 'all' (default 0)")
     p.add_argument("--deterministic", action="store_true", help="act with the Gaussian means instead of sampling")
     p.add_argument("--seed", type=count, default=None, help="eval worlds' seed (default 1000003)")
+    add_planner_args(p)
     finish_command(p, _cmd_eval, config_what="RelayConfig; default: the checkpoint's env, or RelayConfig()")
 
     b = bench_sub.add_parser("train", help="end-to-end training throughput (simulator vs learner)",
@@ -147,6 +150,7 @@ def _cmd_train(args, names: set[str]) -> int:
 
 def _cmd_eval(args) -> int:
     from tirelay.policies import make_policy
+    from tirelay.rollout import paired_gain
     from tirelay.tables import metrics_table
     from tirelay.train.evaluate import EVAL_SEED, across_replicas, evaluate
 
@@ -174,14 +178,34 @@ def _cmd_eval(args) -> int:
             payload["across_replicas"] = across_replicas(summaries)
     else:
         cfg, _ = load_run_config(args)
-        for name in args.policy:
-            summaries[name] = evaluate(cfg, lambda s, n=name: make_policy(n, cfg, seed=s), args.episodes, seed,
-                                       progress=True).summary()
+        made: dict = {}
+        made_planners: list = []  # one per evaluation batch
+
+        def make(s, name):
+            made[name] = make_policy(name, cfg, seed=s, **policy_kwargs(args, name))
+            if name == "planner":
+                made_planners.append(made[name])
+            return made[name]
+
+        stats = {name: evaluate(cfg, lambda s, n=name: make(s, n), args.episodes, seed, progress=True)
+                 for name in args.policy}
+        summaries = {name: st.summary() for name, st in stats.items()}
+        if "planner" in made:
+            payload["planner"] = {**vars(made["planner"].settings), "cost": made["planner"].settings.cost,
+                                  "simulated_world_steps": sum(pl.simulated_steps for pl in made_planners)}
+        first = args.policy[0]
+        payload["paired"] = {f"{name} - {first}": paired_gain(stats[first], stats[name], "return")
+                             for name in args.policy[1:]}
     shown = dict(summaries)
     if "across_replicas" in payload:
         shown[f"mean of {len(summaries)} seeds (t-CI)"] = payload["across_replicas"]
     print(f"{args.episodes} episodes each on fresh worlds (seed {seed}); mean ± 95% CI half-width")
     print(metrics_table(shown))
+    for pair, g in payload.get("paired", {}).items():
+        print(f"return, {pair} on the same worlds: {g['diff']:+.1f} ± {g['ci95']:.1f} ({g['pct']:+.2f}% ± "
+              f"{g['pct_ci95']:.2f}%, {g['n']} pairs, p = {g['p']:.2g})")
+    if "planner" in payload:
+        print(planner_line(payload["planner"]))
     payload.update(config=cfg.to_dict(), metrics=summaries)
     write_json(args.json, payload)
     return 0

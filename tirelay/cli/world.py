@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from tirelay.cli.options import add_config_args, count, finish_command, load_config, positive_count, write_json
-from tirelay.types import POLICIES
+from tirelay.cli.options import (add_config_args, add_planner_args, count, finish_command, load_config,
+                                 planner_line, policy_kwargs, positive_count, write_json)
+from tirelay.types import ALL_POLICIES, POLICIES
 
 DEFAULT_BENCH_WORLDS = [1, 64, 1024, 4096, 16384, 65536]
 
@@ -19,12 +20,13 @@ examples:
 
 def register(sub, bench_sub) -> None:
     p = sub.add_parser("rollout", help="run a built-in policy on many worlds and print episode metrics",
-                       description="Run a built-in policy (random, hover, heuristic) on a batch of worlds "
-                                   "and print the metrics of the episodes that finished.")
-    p.add_argument("--policy", default="heuristic", choices=POLICIES, help="the policy (default heuristic)")
+                       description="Run a built-in policy (random, hover, heuristic, planner) on a batch of "
+                                   "worlds and print the metrics of the episodes that finished.")
+    p.add_argument("--policy", default="heuristic", choices=ALL_POLICIES, help="the policy (default heuristic)")
     p.add_argument("--worlds", type=positive_count, default=1024, help="worlds stepped together (default 1024)")
     p.add_argument("--steps", type=positive_count, default=200,
                    help="steps to run (default 200; with max_steps=200, one episode per world)")
+    add_planner_args(p)
     finish_command(p, _cmd_rollout, seed="seed of the worlds and of the policy")
 
     p = sub.add_parser("calibrate", help="link probability vs distance, and the built-in policies' returns",
@@ -72,19 +74,27 @@ def register(sub, bench_sub) -> None:
 
 
 def _cmd_rollout(args) -> int:
-    from tirelay.calibration import evaluate_policy
+    from tirelay.env import RelayEnv
+    from tirelay.policies import make_policy
+    from tirelay.rollout import run_policy
     from tirelay.tables import metrics_table
 
     config = load_config(args)
-    stats = evaluate_policy(config, args.policy, args.worlds, args.steps, args.seed, progress=True)
+    policy = make_policy(args.policy, config, seed=args.seed, **policy_kwargs(args, args.policy))
+    stats = run_policy(RelayEnv(config, args.worlds, seed=args.seed), policy, args.steps, progress=True)
     if stats.episodes == 0:
         print(f"no episode finished within {args.steps} steps (max_steps={config.max_steps}); run longer")
         return 1
     summary = stats.summary()
     print(f"policy {args.policy}: {stats.episodes} episodes over {args.worlds} worlds (mean ± 95% CI half-width)")
     print(metrics_table({args.policy: summary}))
-    write_json(args.json, {"policy": args.policy, "worlds": args.worlds, "steps": args.steps,
-                           "seed": args.seed, "config": config.to_dict(), "metrics": summary})
+    payload = {"policy": args.policy, "worlds": args.worlds, "steps": args.steps, "seed": args.seed,
+               "config": config.to_dict(), "metrics": summary}
+    if args.policy == "planner":
+        payload["planner"] = {**vars(policy.settings), "cost": policy.settings.cost,
+                              "simulated_world_steps": policy.simulated_steps}
+        print(planner_line(payload["planner"]))
+    write_json(args.json, payload)
     return 0
 
 
