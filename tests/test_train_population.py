@@ -8,7 +8,7 @@ import torch
 from tirelay.config import RelayConfig
 from tirelay.train.config import TrainConfig
 from tirelay.train.learners.mappo import MAPPO
-from tirelay.train.learners.pretrain import pretrain_from_heuristic
+from tirelay.train.learners.pretrain import pretrain
 
 # max_steps=10 so the three iterations cross truncations; destroy mode and small batteries
 # add terminations and dead UAVs (death masking)
@@ -18,8 +18,8 @@ BASE = dict(worlds=16, rollout_steps=8, epochs=2, minibatches=2, hidden=16, step
 
 def run(tc: TrainConfig, iterations: int = 3):
     learner = MAPPO(ENV, tc)
-    if tc.pretrain == "heuristic":  # what the runner does before the first iteration
-        pretrain_from_heuristic(learner)
+    if tc.pretrain != "none":  # what the runner does before the first iteration
+        pretrain(learner)
     metrics = [learner.iterate() for _ in range(iterations)]
     return learner, metrics
 

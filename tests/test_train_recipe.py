@@ -19,7 +19,7 @@ from tirelay.train.evaluate import evaluate
 from tirelay.train.networks.features import distance_potential
 from tirelay.train.learners.mappo import MAPPO
 from tirelay.train.logger import training_curve
-from tirelay.train.learners.pretrain import pretrain_from_heuristic
+from tirelay.train.learners.pretrain import pretrain
 from tirelay.train.runner import train
 
 ENV = RelayConfig(n_uavs=2, n_ground=3, max_steps=8)
@@ -63,10 +63,34 @@ def test_the_kickstart_clones_the_heuristic():
         return float(torch.stack(errs).mean())
 
     before = gap()
-    fit = pretrain_from_heuristic(learner)
+    fit = pretrain(learner)
     after = gap()
     assert after < 0.6 * before, (before, after)
     assert fit["value_mse"] < 0.5  # normalised returns have unit variance: the critic explains most of it
+
+
+def test_the_planner_kickstart_labels_with_the_planner_and_reports_its_simulated_steps(tmp_path):
+    import json
+
+    from tirelay.train.learners.pretrain import labelled_rollout, make_teacher
+
+    tc = TrainConfig(**BASE, pretrain="planner", pretrain_worlds=4, pretrain_rounds=2, pretrain_epochs=1,
+                     teacher_candidates=4, teacher_horizon=3)
+    learner = MAPPO(ENV, tc)
+    teacher = make_teacher(learner, 0)
+    assert type(teacher).__name__ == "PlannerPolicy" and teacher.settings.cost == 12
+    data = labelled_rollout(learner, 0, teacher)
+    env = RelayEnv(ENV, 4, seed=[3_000_017])  # round 0's worlds, acted on with the planner's own labels
+    amap, labels = learner.action_map, data["act"][0]
+    replay = make_teacher(learner, 0)
+    for t in range(ENV.max_steps):
+        a = replay(env)
+        torch.testing.assert_close(labels[:, t], ((a - amap.low) / amap.span * 2 - 1).clamp(-1, 1).transpose(0, 1))
+        env.step(a)
+    train(tmp_path / "run", ENV, tc, progress=False)
+    fit = json.loads((tmp_path / "run" / "pretrain.json").read_text())
+    assert fit["teacher"] == "planner" and len(fit["round_returns"]) == 2
+    assert fit["teacher_simulated_steps"] == 2 * 4 * ENV.max_steps * 12
 
 
 def test_the_eval_curve_is_the_evaluators_number_and_leaves_training_unchanged(tmp_path):

@@ -25,7 +25,7 @@ LANES_IN = ("processes", "threads")
 LANE_SPLITS = ("members", "rows")  # what MAPPO's lane processes divide (train/learners/member_lanes.py)
 FEATURES = ("raw", "rich")  # tirelay.train.networks.features
 ENCODERS = ("mlp", "set")
-PRETRAINS = ("none", "heuristic")  # tirelay.train.learners.pretrain  # tirelay.train.networks.nets, tirelay.train.networks.setnets
+PRETRAINS = ("none", "heuristic", "planner")  # tirelay.train.learners.pretrain  # tirelay.train.networks.nets, tirelay.train.networks.setnets
 PAPER_EPS = 0.97  # the paper's best initial ε (§5, Fig. 10)
 
 
@@ -128,14 +128,19 @@ class TrainConfig:
     pretrain: str = "none"
     """'heuristic': before the first iteration, behaviour-clone the built-in heuristic into the actors and fit
     the critic to its returns (one heuristic episode in each of pretrain_worlds fresh worlds per replica);
+    'planner': the same with the planner (tirelay.planner, teacher_candidates x teacher_horizon) as the teacher;
     'none': start from the random initialisation."""
     pretrain_worlds: int = 512
-    """Worlds per replica the heuristic plays (one episode each) for pretrain."""
+    """Worlds per replica the teacher plays (one episode each) for pretrain."""
     pretrain_rounds: int = 1
-    """Rounds of pretrain: 1 = behaviour cloning of the heuristic's own episodes; each further round
-    (DAgger) plays the cloned policy and adds its states, labelled with the heuristic's actions."""
+    """Rounds of pretrain: 1 = behaviour cloning of the teacher's own episodes; each further round
+    (DAgger) plays the cloned policy and adds its states, labelled with the teacher's actions."""
     pretrain_epochs: int = 10
-    """Passes over the heuristic's data in pretrain."""
+    """Passes over the teacher's data in pretrain."""
+    teacher_candidates: int = 16
+    """pretrain = 'planner': the planner's candidate plans per world and step (K)."""
+    teacher_horizon: int = 10
+    """pretrain = 'planner': the planner's horizon in steps (H)."""
     pretrain_lr: float = 1e-3
     """Adam learning rate of pretrain (actors' means and critics)."""
 
@@ -311,9 +316,10 @@ class TrainConfig:
         need(self.activation in ACTIVATIONS, f"activation must be one of {ACTIVATIONS}, got {self.activation!r}")
         need(self.tanh in TANHS, f"tanh must be one of {TANHS}, got {self.tanh!r}")
         for name in ("steps", "worlds", "seeds", "rollout_steps", "epochs", "minibatches", "hidden", "layers",
-                     "pretrain_worlds", "pretrain_epochs", "pretrain_rounds",
+                     "pretrain_worlds", "pretrain_epochs", "pretrain_rounds", "teacher_horizon",
                      "checkpoint_every", "eps_decays", "eps_decay_every"):
             need(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
+        need(self.teacher_candidates >= 2, f"teacher_candidates must be >= 2, got {self.teacher_candidates}")
         need(self.seed >= 0, f"seed must be >= 0, got {self.seed}")
         need(self.eval_every >= 0, f"eval_every must be >= 0 (0 = off), got {self.eval_every}")
         need(self.eval_worlds >= 1, f"eval_worlds must be >= 1, got {self.eval_worlds}")

@@ -46,7 +46,7 @@ def evaluate(config: RelayConfig, make_policy, episodes: int, seed: int = EVAL_S
         for _ in steps:
             info = env.step(policy(env)).info
             first = info["done"] & ~finished
-            collector.add({**info, "done": first})
+            collector.add({**info, "done": first}, first_world=episodes - left)
             finished |= info["done"]
             if bool(finished.all()):
                 break

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from tirelay import interrupts
 from tirelay.config import RelayConfig
-from tirelay.io import atomic_write_text
+from tirelay.io import atomic_write_json, atomic_write_text
 from tirelay.train.algos import make_learner
 from tirelay.train.allocator import keep_freed_memory
 from tirelay.train.checkpoint import CHECKPOINT_NAME, configs_of, load_checkpoint, save_checkpoint
@@ -154,14 +154,17 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
     if payload is not None:
         learner.load_state_dict(payload["learner"])
         wall = float(payload["extra"].get("wall_s", 0.0))
-    if payload is None and tc.pretrain == "heuristic":
-        from tirelay.train.learners.pretrain import pretrain_from_heuristic
+    if payload is None and tc.pretrain != "none":
+        from tirelay.train.learners.pretrain import pretrain
 
         t0 = time.perf_counter()
-        fit = pretrain_from_heuristic(learner)
+        fit = pretrain(learner)
         wall += time.perf_counter() - t0
+        fit["wall_s"] = time.perf_counter() - t0
+        atomic_write_json(run_dir / "pretrain.json", fit)
         if progress:
-            print(f"pretrained on the heuristic (return {fit['heuristic_return']:.1f}): action MSE "
+            print(f"pretrained on the {tc.pretrain} (return {fit['teacher_return']:.1f}; "
+                  f"{fit['teacher_simulated_steps']:,} world-steps simulated by it): action MSE "
                   f"{fit['bc_mse']:.4f}, value MSE {fit['value_mse']:.4f}", file=sys.stderr)
     interrupts.raise_if_requested()
     resumed = payload is not None

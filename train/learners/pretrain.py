@@ -1,10 +1,12 @@
-"""Kickstarting MAPPO from the built-in heuristic (`--pretrain heuristic`).
+"""Kickstarting MAPPO from a teacher: the built-in heuristic (`--pretrain heuristic`) or the
+planner (`--pretrain planner`, tirelay.planner: the heuristic's plan improved by search on
+branched worlds at every step).
 
-Before the first PPO iteration, the heuristic plays one episode in each of `pretrain_worlds`
+Before the first PPO iteration, the teacher plays one episode in each of `pretrain_worlds`
 fresh worlds per replica (seeds never used for training or evaluation). The actors' means
 are regressed onto its actions (behaviour cloning, masked to live UAVs). Each further round
 (`pretrain_rounds`, DAgger) plays the clone, labels the states it reaches with the
-heuristic's actions and refits on everything so far; the critic is fit to the discounted
+teacher's actions and refits on everything so far; the critic is fit to the discounted
 returns of the last round's behaviour. So PPO starts in the heuristic's basin of the return
 with a critic that already values it, instead of in the "cluster the UAVs" optimum that
 MAPPO from scratch settles in (docs/strong-recipe.md). Everything after that is plain (Mix-Greedy) MAPPO on the
@@ -12,7 +14,10 @@ env's own reward; the heuristic is never consulted again.
 
 The heuristic reads the world state, but every quantity it uses (own position, battery and
 time; every GP and other UAV relative to self; the zones) is in each UAV's observation, so
-a decentralised actor can represent it.
+a decentralised actor can represent it. The planner also simulates the future from the true
+state; the actor learns what it can of that from its own observation. The planner's simulated
+world-steps are not training interaction: `pretrain` reports them apart
+(`teacher_simulated_steps`, in the run folder's pretrain.json).
 
 Replica s's data, shuffles and losses are its own, so a population still trains each
 replica exactly as a solo run with its seed.
@@ -24,6 +29,7 @@ import torch
 
 from tirelay import interrupts
 from tirelay.env import RelayEnv
+from tirelay.planner import PlannerPolicy
 from tirelay.policies import HeuristicPolicy
 from tirelay.train.learners.gae import gae
 from tirelay.train.networks.nets import take
@@ -32,15 +38,23 @@ PRETRAIN_SEED = 3_000_017  # far from training seeds, `tirelay eval`'s 1_000_003
 MINIBATCH = 4096  # rows per member per gradient step
 
 
+def make_teacher(learner, round_: int):
+    """The policy whose actions label the pretraining states (tc.pretrain)."""
+    cfg, tc = learner.env_config, learner.tc
+    if tc.pretrain == "planner":
+        return PlannerPolicy(cfg, seed=PRETRAIN_SEED + round_, candidates=tc.teacher_candidates,
+                             horizon=tc.teacher_horizon)
+    return HeuristicPolicy(cfg)
+
+
 @torch.no_grad()
-def labelled_rollout(learner, round_: int) -> dict[str, torch.Tensor]:
-    """One episode of every pretraining world with the heuristic's action as the label at every step.
-    Round 0 acts with the heuristic; later rounds (DAgger) act with the actors' means, so the labels
+def labelled_rollout(learner, round_: int, teacher) -> dict[str, torch.Tensor]:
+    """One episode of every pretraining world with `teacher`'s action as the label at every step.
+    Round 0 acts with the teacher; later rounds (DAgger) act with the actors' means, so the labels
     cover the states the cloned policy reaches. Agent data (S, N, T, W, ...), world data (S, T, W)."""
     cfg, tc = learner.env_config, learner.tc
     S, N, W, T = tc.seeds, cfg.n_uavs, tc.pretrain_worlds, cfg.max_steps
     env = RelayEnv(cfg, S * W, seed=[PRETRAIN_SEED + 7919 * round_ + s for s in tc.seed_list])
-    heuristic = HeuristicPolicy(cfg)
     actor, amap = learner.actor, learner.action_map
     D, Ds, A = env.obs_dim, env.state_dim, cfg.act_dim
     obs = torch.zeros(S, N, T, W, D)
@@ -55,7 +69,7 @@ def labelled_rollout(learner, round_: int) -> dict[str, torch.Tensor]:
         o.copy_(env.obs.view(S, W, N, D).transpose(1, 2))
         alive[:, :, t] = env.alive.view(S, W, N).transpose(1, 2)
         state[:, t] = env.state.view(S, W, Ds)
-        a = heuristic(env)
+        a = teacher(env)
         act[:, :, t] = ((a - amap.low) / amap.span * 2.0 - 1.0).clamp(-1.0, 1.0).view(S, W, N, A).transpose(1, 2)
         if round_ > 0:
             u = actor.mean(o.reshape(actor.pop, -1, D)).view(S, N, W, A).clamp(-1.0, 1.0)
@@ -66,24 +80,30 @@ def labelled_rollout(learner, round_: int) -> dict[str, torch.Tensor]:
     return {"obs": obs, "act": act, "alive": alive, "state": state, "reward": reward, "done": done}
 
 
-def pretrain_from_heuristic(learner) -> dict[str, float]:
-    """Behaviour-clone the heuristic into `learner`'s actors (plus pretrain_rounds - 1 DAgger rounds) and
-    fit its critic to the returns of the last round's behaviour; returns the last fit's mean squared
-    errors (normalised action units, normalised value units) and each round's mean return."""
+def pretrain(learner) -> dict[str, float]:
+    """Behaviour-clone the teacher (tc.pretrain) into `learner`'s actors (plus pretrain_rounds - 1 DAgger
+    rounds) and fit its critic to the returns of the last round's behaviour; returns the last fit's mean
+    squared errors (normalised action units, normalised value units), each round's mean return (round 0:
+    the teacher's own) and the world-steps the teacher simulated (the planner's; 0 for the heuristic)."""
     tc = learner.tc
     actor_params = [p for name, p in learner.actor.named_parameters() if name != "log_std"]
     opt = torch.optim.Adam([{"params": actor_params}, {"params": list(learner.critic.parameters())}],
                            lr=tc.pretrain_lr, eps=tc.adam_eps, foreach=True)
     rounds, fit = [], {}
     agg: dict[str, torch.Tensor] = {}
+    simulated = 0
     for r in range(tc.pretrain_rounds):
-        data = labelled_rollout(learner, r)
+        teacher = make_teacher(learner, r)
+        data = labelled_rollout(learner, r, teacher)
+        simulated += getattr(teacher, "simulated_steps", 0)
         rounds.append(float(data["reward"].sum(1).mean()))
         for k in ("obs", "act", "alive"):  # DAgger aggregates the labelled states of every round
             agg[k] = data[k] if k not in agg else torch.cat([agg[k], data[k]], dim=2)
         fit = _fit(learner, opt, agg, data)
     fit["round_returns"] = rounds
-    fit["heuristic_return"] = rounds[0]
+    fit["teacher"] = tc.pretrain
+    fit["teacher_return"] = rounds[0]
+    fit["teacher_simulated_steps"] = simulated
     return fit
 
 
