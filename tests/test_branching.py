@@ -131,3 +131,16 @@ def test_worlds_copy_only_between_envs_of_the_same_config():
         env.copy_worlds([0], [1], from_env=other)
     with pytest.raises(TypeError, match="from_env must be a RelayEnv"):
         env.copy_worlds([0], [1], from_env=ReferenceEnv(RelayConfig(), 2))
+
+
+def test_the_planner_pages_branching_snippet_runs_and_makes_clones():
+    import re
+    from pathlib import Path
+
+    page = (Path(__file__).resolve().parents[1] / "docs" / "planner.md").read_text()
+    code = re.findall(r"```python\n(.*?)```", page, flags=re.S)[0]
+    scope: dict = {}
+    exec(compile(code, "docs/planner.md", "exec"), scope)
+    real, futures = scope["real"], scope["futures"]
+    for view in STATE_VIEWS:
+        assert torch.equal(getattr(futures, view), getattr(real, view).repeat_interleave(16, 0)), view

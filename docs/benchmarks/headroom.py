@@ -1,6 +1,7 @@
 """The headroom curve: the planner's return against its planning compute, paired with the heuristic.
 
     python docs/benchmarks/headroom.py default --episodes 256 --out docs/results/headroom/default.json
+    python docs/benchmarks/headroom.py --table docs/results/headroom/*.json --plot docs/results/headroom/curve.png
 
 For one scenario, evaluates the heuristic and the planner at each compute level (K candidates x
 H steps x I iterations) on the same fresh worlds (`tirelay eval`'s seed), and prints a table: the
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -44,7 +46,51 @@ def row_of(name: str, stats, base, wall: float, settings: PlannerSettings | None
     return row
 
 
+def table(paths: list[Path], plot: Path | None) -> None:
+    """The markdown table of result files (one scenario each) and, with `plot`, the curve."""
+    results = [json.loads(p.read_text()) for p in paths]
+    print("| scenario | policy | simulated world-steps per step | return (95% CI) | over the heuristic, paired (95% CI) | p | wall (s) |")
+    print("|---|---|---|---|---|---|---|")
+    for res in results:
+        for r in sorted(res["rows"], key=lambda r: r.get("cost", 0)):
+            gain = r.get("gain")
+            over = f"{gain['pct']:+.2f}% ± {gain['pct_ci95']:.2f}" if gain else ""
+            p = (f"{gain['p']:.0e}" if gain["p"] > 0 else "< 1e-300") if gain else ""
+            print(f"| {res['scenario']} | {r['policy']} | {r.get('cost', '-')} | {r['return']:.1f} ± {r['ci95']:.1f} | "
+                  f"{over} | {p} | {r['wall_s']:.0f} |")
+    if plot is None:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for res in results:
+        rows = sorted((r for r in res["rows"] if "gain" in r), key=lambda r: r["cost"])
+        ax.errorbar([r["cost"] for r in rows], [r["gain"]["pct"] for r in rows],
+                    yerr=[r["gain"]["pct_ci95"] for r in rows], marker="o", capsize=3,
+                    label=f"{res['scenario']} ({res['episodes']} episodes)")
+    ax.axhline(0.0, color="grey", lw=0.8)
+    ax.axhline(5.0, color="grey", lw=0.8, ls="--")
+    ax.set_xscale("log")
+    ax.set_xlabel("simulated world-steps per world per real step (K x H x iterations)")
+    ax.set_ylabel("return over the heuristic, same worlds (%)")
+    ax.set_title("The planner's headroom above the heuristic")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(plot, dpi=120)
+    print(f"wrote {plot}")
+
+
 def main() -> None:
+    if "--table" in sys.argv:
+        p = argparse.ArgumentParser()
+        p.add_argument("--table", nargs="+", type=Path, required=True, help="result files to tabulate")
+        p.add_argument("--plot", type=Path, help="also draw the curve to this PNG")
+        args = p.parse_args()
+        table(args.table, args.plot)
+        return
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", choices=sorted(SCENARIOS))
     p.add_argument("--episodes", type=int, default=256)
