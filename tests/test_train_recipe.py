@@ -168,3 +168,26 @@ def test_the_shield_keeps_planned_positions_out_of_observed_zones_and_leaves_oth
     torch.testing.assert_close(out[untouched], act[untouched])
     torch.testing.assert_close(out[..., 2], act[..., 2])
     assert bool(clear.any())
+
+
+def test_the_orbit_turns_meaning_to_stay_into_the_heuristics_orbit_and_leaves_real_moves_alone():
+    from tirelay.train.networks.shield import orbit_moves
+
+    cfg = RelayConfig(max_steps=30)
+    env = RelayEnv(cfg, 4, seed=1)
+    for _ in range(7):
+        env.step(make_policy("heuristic", cfg)(env))
+    act = make_policy("random", cfg, seed=3)(env)
+    act[:2, :, :2] = 0.0  # worlds 0-1: every UAV means to stay
+    act[2, 0, :2] = 0.5 * cfg.hover_eps / cfg.uav_speed_scale  # a move below the threshold
+    out = orbit_moves(env.obs, act, cfg)
+    t = float(env.t[0])
+    angle = 2.0 * t + torch.arange(cfg.n_uavs, dtype=torch.float32)
+    want = torch.stack([torch.cos(angle), torch.sin(angle)], -1) * 1.2 * cfg.hover_eps / cfg.uav_speed_scale
+    torch.testing.assert_close(out[0, :, :2], want)
+    torch.testing.assert_close(out[2, 0, :2], want[0])
+    torch.testing.assert_close(out[3], act[3])  # moves of random actions are long
+    torch.testing.assert_close(out[..., 2], act[..., 2])
+    res = env.step(out)
+    assert float(res.info["p_hover"][:2].max()) == 0.0  # the orbit pays no hover penalty
+    assert float(env.step(act).info["p_hover"][:2].min()) == 1.0  # staying still does

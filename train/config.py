@@ -144,6 +144,9 @@ class TrainConfig:
     pretrain_lr: float = 1e-3
     """Adam learning rate of pretrain (actors' means and critics)."""
 
+    orbit: bool = False
+    """Replace each move shorter than the hover threshold by the heuristic's small orbit step (part of the policy,
+    as the shield; train/networks/shield.py): the hover penalty is not paid for meaning to stay."""
     shield: bool = False
     """Project each UAV's move out of the no-fly zones in its observation before the env sees it (part of the
     policy: training, evaluation and rendering; train/networks/shield.py)."""
@@ -306,8 +309,9 @@ class TrainConfig:
         need(self.encoder != "set" or self.features == "rich",
              f"the set encoder reads entity features: features must be 'rich', got {self.features!r}")
         if self.algo in OFFPOLICY_ALGOS:
-            need(self.encoder == "mlp" and self.features == "raw" and not self.shield,
-                 f"{self.algo} uses the mlp encoder on raw inputs; encoder/features/shield apply to mixgreedy and mappo")
+            need(self.encoder == "mlp" and self.features == "raw" and not self.shield and not self.orbit,
+                 f"{self.algo} uses the mlp encoder on raw inputs; encoder/features/shield/orbit apply to mixgreedy "
+                 "and mappo")
         need(0.0 <= self.residual <= 2.0, f"residual must be in [0, 2] (a fraction of the action range), "
              f"got {self.residual}")
         need(self.residual == 0.0 or (self.algo not in OFFPOLICY_ALGOS and self.pretrain == "none"),

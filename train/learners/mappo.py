@@ -80,7 +80,7 @@ class MAPPO(LaneProcesses, PopulationLearner):
         self.value_norm = ValueNorm(self.critic.pop, tc.value_norm_beta, enabled=tc.value_norm)
         self.iteration = 0
         self.env_steps = 0  # world-steps per replica so far
-        self.action_map = ActionMap(env_config, tc.shield, tc.residual)
+        self.action_map = ActionMap(env_config, tc.shield, tc.residual, tc.orbit)
         self.timings = {"env": 0.0, "policy": 0.0, "update": 0.0}
 
         self.ro = Rollout.zeros(S, N, T, Wr, D, Ds, self.A)

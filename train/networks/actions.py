@@ -23,7 +23,7 @@ import torch
 
 from tirelay.config import RelayConfig
 from tirelay.policies import HeuristicPolicy
-from tirelay.train.networks.shield import shield_moves
+from tirelay.train.networks.shield import orbit_moves, shield_moves
 
 
 def residual_half_range(cfg: RelayConfig) -> torch.Tensor:
@@ -38,8 +38,8 @@ class ActionMap:
     """The actor's normalised actions -> env actions for one env config: built once (the box bounds,
     the residual's scale and heuristic), called every step."""
 
-    def __init__(self, cfg: RelayConfig, shield: bool = False, residual: float = 0.0) -> None:
-        self.cfg, self.shield, self.residual = cfg, shield, residual
+    def __init__(self, cfg: RelayConfig, shield: bool = False, residual: float = 0.0, orbit: bool = False) -> None:
+        self.cfg, self.shield, self.residual, self.orbit = cfg, shield, residual, orbit
         self.low = torch.tensor(cfg.action_low)
         self.span = torch.tensor(cfg.action_high) - self.low
         self.half_range = residual_half_range(cfg) if residual > 0.0 else None
@@ -47,8 +47,8 @@ class ActionMap:
 
     @classmethod
     def of_actor(cls, actor, cfg: RelayConfig) -> "ActionMap":
-        """The map an actor was trained with (MAPPO's carry `shield` and `residual`; others neither)."""
-        return cls(cfg, getattr(actor, "shield", False), getattr(actor, "residual", 0.0))
+        """The map an actor was trained with (MAPPO's carry `shield`, `residual` and `orbit`; others none)."""
+        return cls(cfg, getattr(actor, "shield", False), getattr(actor, "residual", 0.0), getattr(actor, "orbit", False))
 
     def box(self, a: torch.Tensor) -> torch.Tensor:
         """[-1, 1]^A -> the action box, nothing else."""
@@ -61,6 +61,8 @@ class ActionMap:
             act = self.heuristic(env, shift=self.residual * a.clamp(-1.0, 1.0) * self.half_range)
         else:
             act = self.box(a)
+        if self.orbit:
+            act = orbit_moves(obs, act, self.cfg)
         if self.shield:
             act = shield_moves(obs, act, self.cfg)
         return act

@@ -22,6 +22,7 @@ def make_actor(seeds: int, env_cfg: RelayConfig, tc: TrainConfig) -> Actor | Set
                       tc.log_std_init, tc.share_policy, env_cfg.act_dim, features=feats)
     actor.shield = tc.shield  # the zone shield and the heuristic residual are part of the policy
     actor.residual = tc.residual  # (train/networks/actions.py)
+    actor.orbit = tc.orbit
     return actor
 
 

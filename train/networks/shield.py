@@ -22,6 +22,22 @@ from tirelay.spec import obs_segments
 MARGIN = 0.01  # map units beyond the rim (the heuristic's nfz_margin)
 
 
+def orbit_moves(obs: torch.Tensor, act: torch.Tensor, cfg: RelayConfig) -> torch.Tensor:
+    """obs (..., N, obs_dim), act (..., N, A) in env units -> act with every move shorter than the hover
+    threshold replaced by the heuristic's small orbit step (`--orbit`): a circle of 1.2 x hover_eps
+    whose heading turns by 2 rad a step (angle 2 t + i for UAV i, t read from its observation), so
+    a UAV that means to stay still pays no hover penalty for a few metres of flight. A Gaussian
+    mean cannot represent that orbit (a sign flip every step), and hovering cost the kickstarted
+    learners ~5 return (docs/strong-recipe.md)."""
+    scale = cfg.uav_speed_scale
+    move = act[..., :2]
+    short = (move * scale).norm(dim=-1, keepdim=True) < cfg.hover_eps
+    t = obs[..., obs_segments(cfg)["time"].start] * cfg.max_steps  # (..., N)
+    angle = 2.0 * torch.round(t) + torch.arange(act.shape[-2], dtype=act.dtype)
+    orbit = torch.stack([torch.cos(angle), torch.sin(angle)], -1) * (1.2 * cfg.hover_eps / scale)
+    return torch.cat([torch.where(short, orbit, move), act[..., 2:]], -1)
+
+
 def shield_moves(obs: torch.Tensor, act: torch.Tensor, cfg: RelayConfig, margin: float = MARGIN) -> torch.Tensor:
     """obs (..., obs_dim), act (..., A) in env units -> act with its move projected out of the observed zones."""
     seg = obs_segments(cfg)["nfz"]
