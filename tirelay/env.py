@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import torch
 
@@ -44,12 +46,20 @@ def check_action_shape(actions: torch.Tensor, num_worlds: int, n_uavs: int, act_
         raise ValueError(f"actions must have shape (W, N, A) = {want}{hint}, got {tuple(actions.shape)}")
 
 
+class NonFiniteActions(ValueError):
+    """Actions with a NaN or inf (check_actions): the first culprit's `world`, `agent` and `value`."""
+
+    def __init__(self, world: int, agent: int, values: list[float]) -> None:
+        super().__init__(f"actions[{world}, {agent}] is not finite: {values} (world {world}, agent uav_{agent}); "
+                         "pass finite values or set check_actions=False")
+        self.world, self.agent = world, agent
+        self.value = next(v for v in values if not math.isfinite(v))
+
+
 def raise_non_finite(actions: torch.Tensor) -> None:
     """The error for a batch known to hold a non-finite value, naming the first culprit."""
     w, i = (~torch.isfinite(actions)).any(dim=2).nonzero()[0].tolist()
-    vals = [float(v) for v in actions[w, i]]
-    raise ValueError(f"actions[{w}, {i}] is not finite: {vals} (world {w}, agent uav_{i}); "
-                     "pass finite values or set check_actions=False")
+    raise NonFiniteActions(w, i, [float(v) for v in actions[w, i]])
 
 
 class RelayEnv:

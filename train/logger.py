@@ -8,7 +8,7 @@ import io
 import math
 from pathlib import Path
 
-from tirelay.io import atomic_save_png, atomic_write_text
+from tirelay.io import append_text, atomic_save_png, atomic_write_text
 from tirelay.train.eval_curve import CURVE_COLUMNS
 from tirelay.train.learners.mappo import LEARN_COLUMNS
 from tirelay.train.learners.population import EPISODE_COLUMNS
@@ -62,8 +62,7 @@ class MetricsLog:
             row = {"iteration": iteration, "seed": seed, "env_steps": env_steps, "wall_s": wall_s, "sps": sps}
             row.update({k: metrics[k][s] for k in METRIC_COLUMNS})
             lines.append(",".join(_fmt(row[k]) for k in COLUMNS))
-        with open(self.path, "a") as f:
-            f.write("\n".join(lines) + "\n")
+        append_text(self.path, "\n".join(lines) + "\n")  # whole rows or none
         if self.tb is not None:
             for s, seed in enumerate(seeds):
                 for k in METRIC_COLUMNS:

@@ -1,9 +1,16 @@
 """A training run in a folder: config.toml, metrics.csv, checkpoint.pt, learning_curve.png.
 
 `train()` refuses a non-empty folder unless resuming; resuming loads the last checkpoint
-(written only at iteration boundaries) and continues exactly where it left off. A folder
-stopped before its first checkpoint holds only config.toml (and metrics.csv): resuming it
-starts that run again from the beginning with the saved config. Nothing is ever deleted.
+(written only at iteration boundaries: before the first update, then every checkpoint_every
+iterations and at the end) and continues exactly where it left off. A folder stopped before
+its first checkpoint holds only config.toml (and metrics.csv): resuming it starts that run
+again from the beginning with the saved config. Nothing is ever deleted.
+
+One process trains in a folder at a time: `train()` holds it (tirelay.locks; a second one
+refuses with the holder's PID). A write that fails (a full disk: tirelay.io.WriteFailed) and
+a learner whose losses, gradients, parameters or actions stop being finite
+(tirelay.train.divergence.Diverged) stop the run with one line that names the last
+checkpoint, intact and finite, and the command that continues from it.
 
 Ctrl-C or SIGTERM (tirelay.interrupts) are requests polled at safe points: before the first
 iteration (building, compiling, pretraining) the work is abandoned at the next one; from
@@ -13,26 +20,30 @@ written, and `Interrupted` says how to continue.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import sys
 import time
 from pathlib import Path
 
-from tirelay import interrupts
+from tirelay import interrupts, locks
 from tirelay.config import RelayConfig
-from tirelay.io import atomic_write_text
+from tirelay.env import NonFiniteActions
+from tirelay.io import WriteFailed, atomic_write_text
 from tirelay.train.algos import make_learner
 from tirelay.train.allocator import keep_freed_memory
 from tirelay.train.checkpoint import CHECKPOINT_NAME, configs_of, load_checkpoint, save_checkpoint
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig, read_run_config, run_config_toml
+from tirelay.train.divergence import Diverged, actions_diverged, advice, check_finite, lower_rates_flags
 from tirelay.train.eval_curve import EvalCurve
 from tirelay.train.learners.population import PopulationLearner
 from tirelay.train.logger import MetricsLog, plot_learning_curve
 
-# TrainConfig fields that a resumed run may change (the rest define the run).
+# TrainConfig fields that a resumed run may change (the rest define the run): the budget, the
+# bookkeeping, how the work is spread, and the step sizes (a diverged run goes on with lower ones).
 RESUMABLE_CHANGES = ("steps", "checkpoint_every", "tensorboard", "threads", "lanes_in", "lane_split", "eval_every",
-                     "eval_worlds")
+                     "eval_worlds", "lr", "critic_lr", "pi_lr", "q_lr", "alpha_lr", "max_grad_norm")
 
 
 # `threads = -1` (auto) takes 2 torch threads only when the 1-minute load average, this
@@ -108,11 +119,14 @@ def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConf
           progress: bool = True, stop_after: int | None = None) -> PopulationLearner:
     """Train in `run_dir`. `stop_after` (tests): return after that many iterations of this call,
     as if the process had been killed there (no final checkpoint or plot). Raises
-    `tirelay.interrupts.Interrupted` on Ctrl-C / SIGTERM, after keeping what can be kept."""
+    `tirelay.interrupts.Interrupted` on Ctrl-C / SIGTERM, after keeping what can be kept;
+    `tirelay.locks.FolderHeld` if another process trains in `run_dir`; `WriteFailed` and
+    `Diverged` with what was kept and how to go on."""
     run_dir = Path(run_dir)
-    with interrupts.handling(), interrupts.deferred():
+    kept: dict = {}  # "checkpoint": iteration of the last checkpoint on disk; "tc": the run's config
+    with interrupts.handling(), interrupts.deferred(), _holding(run_dir, resume):
         try:
-            return _train(run_dir, env_cfg, tc, resume, resume_changes, env_changes, progress, stop_after)
+            return _train(run_dir, env_cfg, tc, resume, resume_changes, env_changes, progress, stop_after, kept)
         except interrupts.Interrupted as e:
             if not e.message:  # stopped before this call's first iteration finished
                 if (run_dir / CHECKPOINT_NAME).exists():
@@ -126,21 +140,54 @@ def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConf
                 else:
                     e.message = "interrupted before the run folder was written; run the same command again"
             raise
+        except WriteFailed as e:
+            e.kept, command = _what_is_kept(run_dir, kept)
+            e.then = f"{e.once}, {command}"
+            raise
+        except Diverged as e:
+            tc = kept["tc"]
+            e.kept, command = _what_is_kept(run_dir, kept)
+            e.then = f"{advice(tc)}, then {command} {lower_rates_flags(tc)}"
+            raise
 
 
-def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, progress, stop_after) -> PopulationLearner:
+def _holding(run_dir: Path, resume: bool):
+    """The run folder's lock (tirelay.locks); none for a resume of a folder that is not there
+    (prepare_resume says so), which would otherwise be created."""
+    if resume and not run_dir.is_dir():
+        return contextlib.nullcontext()
+    return locks.hold(run_dir, "tirelay train")
+
+
+def _what_is_kept(run_dir: Path, kept: dict) -> tuple[str, str]:
+    """(what is intact, what the command that goes on does: 'continue with: tirelay train ...')
+    after a stop that is no signal."""
+    if "checkpoint" in kept:
+        return (f"the last checkpoint, at iteration {kept['checkpoint']}, is intact in {run_dir / CHECKPOINT_NAME}",
+                f"continue with: tirelay train --out {run_dir} --resume")
+    if (run_dir / "config.toml").exists():
+        return "no checkpoint was written yet", f"start the run again with: tirelay train --out {run_dir} --resume"
+    return "", "run the same command again"
+
+
+def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, progress, stop_after,
+           kept: dict) -> PopulationLearner:
     payload = None
     if resume:
         env_cfg, tc, payload = prepare_resume(run_dir, resume_changes or {}, env_changes)
-        if payload is None and progress:
+        if payload is not None:
+            kept["checkpoint"] = int(payload["learner"]["iteration"])
+        elif progress:
             print(f"{run_dir} stopped before its first checkpoint: starting that run again from the beginning "
                   "with its config.toml", file=sys.stderr)
     else:
-        if run_dir.exists() and any(run_dir.iterdir()):
-            held = ", ".join(sorted(p.name for p in run_dir.iterdir())[:5])
+        others = sorted(p.name for p in run_dir.iterdir() if p.name != locks.LOCK_NAME) if run_dir.exists() else []
+        if others:
+            held = ", ".join(others[:5])
             raise ValueError(f"run folder {run_dir} is not empty (holds {held}); pass --resume to continue "
                              "that run, or choose another --out")
         run_dir.mkdir(parents=True, exist_ok=True)
+    kept["tc"] = tc
     atomic_write_text(run_dir / "config.toml", run_config_toml(env_cfg, tc))
     interrupts.raise_if_requested()
 
@@ -178,10 +225,22 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
     done_here = 0
     saved_at = None  # iteration of the last checkpoint written by this call
     last_return = math.nan
+
+    def checkpoint() -> None:
+        nonlocal saved_at
+        save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
+        saved_at = kept["checkpoint"] = learner.iteration
+
     try:  # signals are deferred (train()): the loop stops at the next iteration boundary
+        if not resumed:  # a finite state to go back to should the first updates diverge
+            interrupts.raise_if_requested()
+            checkpoint()
         while learner.env_steps < tc.steps and not interrupts.requested():
             t0 = time.perf_counter()
-            m = learner.iterate()
+            try:
+                m = learner.iterate()
+            except NonFiniteActions as e:  # the policy overflowed after the last check
+                raise actions_diverged(learner, e) from None
             dt = time.perf_counter() - t0
             wall += dt
             sps = tc.seeds * tc.iteration_steps / dt
@@ -191,19 +250,19 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
                 wall += time.perf_counter() - t1
             metrics = {k: [float(x) for x in v.tolist()] for k, v in m.items()}
             log.write(learner.iteration, seeds, learner.env_steps, wall, sps, metrics)
+            check_finite(learner, metrics)  # before the checkpoint: every checkpoint is finite
             finished = [r for r in metrics["return_mean"] if not math.isnan(r)]
             if finished:
                 last_return = sum(finished) / len(finished)
             bar.update(min(learner.env_steps, tc.steps) - bar.n)
             bar.set_postfix(sps=f"{sps:,.0f}", ret=f"{last_return:.1f}", eps=f"{metrics['eps'][0]:.3f}")
             if learner.iteration % tc.checkpoint_every == 0:
-                save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
-                saved_at = learner.iteration
+                checkpoint()
             done_here += 1
             if stop_after is not None and done_here >= stop_after:
                 return learner
         if saved_at != learner.iteration:  # the final one, unless the last iteration just wrote it
-            save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
+            checkpoint()
         png = plot_learning_curve(run_dir, title=f"{tc.algo} ({tc.seeds} seed{'s' if tc.seeds > 1 else ''})")
         log.image("learning_curve", png, learner.env_steps)
     except BaseException:

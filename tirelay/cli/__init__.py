@@ -6,8 +6,9 @@ One module per command group, each with `register(sub, bench_sub)`:
     train   train, eval, bench train
     sweep   sweep, sweep-run, report
 Building the parser imports no torch and no Taichi (help is instant); a command imports
-what it needs when it runs. `main` turns the errors users can fix into one line (exit 2)
-and Ctrl-C / SIGTERM into one line (exit 130 / 143; tirelay.interrupts).
+what it needs when it runs. `main` turns the errors users can fix into one line (exit 2), a
+write that failed (a full disk: tirelay.io.WriteFailed) and a learner that diverged into one
+line (exit 1), and Ctrl-C / SIGTERM into one line (exit 130 / 143; tirelay.interrupts).
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ import argparse
 import sys
 
 from tirelay.cli import render, sweep, train, world
+from tirelay.io import WriteFailed
+from tirelay.train.divergence import Diverged
 
 EPILOG = """\
 examples:
@@ -34,8 +37,11 @@ Counts take 1000, 1_000 or 1e3. Ctrl-C stops cleanly: `train` keeps a checkpoint
 
 GROUPS = (world, render, train, sweep)
 
-# Exceptions whose message is the whole story (bad input, missing files): one line, exit 2.
+# Exceptions whose message is the whole story (bad input, missing files, a folder another
+# process holds): one line, exit 2.
 USER_ERRORS = (ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError)
+# Work that stopped on its way, with what was kept and how to go on: one line, exit 1.
+STOPS = (WriteFailed, Diverged)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -85,6 +91,9 @@ def _run(args: argparse.Namespace) -> int:
                   file=sys.stderr, flush=True)
             _load_heavy_modules()
         return int(args.func(args) or 0)
+    except STOPS as e:
+        print(f"tirelay {name}: error: {_one_line(e)}", file=sys.stderr)
+        return 1
     except USER_ERRORS as e:
         print(f"tirelay {name}: error: {_one_line(e)}", file=sys.stderr)
         return 2

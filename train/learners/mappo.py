@@ -409,6 +409,9 @@ class MAPPO(LaneProcesses, PopulationLearner):
         out.update(self.update())
         return out
 
+    def watched(self) -> dict[str, list[torch.Tensor]]:
+        return {"actor": list(self.actor.parameters()), "critic": list(self.critic.parameters())}
+
     # ------------------------------------------------------------- state dict
     def state_dict(self) -> dict:
         return {"actor": self.actor.state_dict(), "critic": self.critic.state_dict(),

@@ -127,6 +127,9 @@ class _ParamHolder:
     def __init__(self, p: torch.nn.Parameter) -> None:
         self.p = p
 
+    def parameters(self) -> list[torch.nn.Parameter]:
+        return [self.p]
+
     def state_dict(self) -> torch.Tensor:
         return self.p.detach().clone()
 

@@ -186,6 +186,7 @@ class OffPolicyLearner(PopulationLearner):
                 self.updates += 1
             t_update += time.perf_counter() - t0
         self.iteration += 1
+        self.updated = n_updates > 0
         out = self.episode_metrics()
         nan = torch.full((S,), math.nan)
         for k in ("policy_loss", "value_loss", "entropy", "explained_var", "actor_grad_norm",
@@ -196,6 +197,9 @@ class OffPolicyLearner(PopulationLearner):
         self.timings["update"] += t_update
         self.timings["policy"] += time.perf_counter() - t_start - self._t_env - t_update
         return out
+
+    def watched(self) -> dict[str, list[torch.Tensor]]:
+        return {k: list(v.parameters()) for k, v in self._nets().items() if not isinstance(v, torch.optim.Optimizer)}
 
     def _optimizers(self) -> list[tuple[torch.optim.Optimizer, float]]:
         """(optimiser, base learning rate) pairs that anneal_lr scales."""

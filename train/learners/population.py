@@ -33,6 +33,12 @@ class PopulationLearner:
     T: int
     Wr: int
     iteration: int
+    updated = True  # the last iteration ran gradient updates, so its losses are numbers (train/divergence.py)
+
+    def watched(self) -> dict[str, list[torch.Tensor]]:
+        """{network: its parameters} that must stay finite (train/divergence.py checks them once per
+        iteration); leading dim of each: the members, S x members per replica."""
+        raise NotImplementedError
 
     def _episode_buffers(self) -> None:
         """(S, T, Wr) records of the episodes that finish at each step of an iteration."""
