@@ -84,16 +84,26 @@ def test_every_option_of_every_command_has_help_and_states_its_default_once():
 
 
 @pytest.mark.parametrize("text,value", [("1000", 1000), ("1_000", 1000), ("1e3", 1000), ("2E2", 200),
-                                        ("2_000_000", 2_000_000), ("3e+2", 300)])
-def test_counts_take_one_syntax_everywhere(text, value):
+                                        ("2_000_000", 2_000_000), ("3e+2", 300), ("1.5e5", 150_000), ("2.5e2", 250),
+                                        ("1.0", 1), ("1_000.5e1", 10_005), ("50e-1", 5),
+                                        ("1.234567890123456789e18", 1_234_567_890_123_456_789)])
+def test_counts_take_any_notation_of_a_whole_number(text, value):
     from tirelay.cli.options import count
 
     assert count(text) == value
 
 
-@pytest.mark.parametrize("argv", [["rollout", "--steps", "2.5e2"], ["rollout", "--worlds", "1.0"],
-                                  ["train", "--out", "x", "--steps", "2.5e6"], ["render", "--steps", "1__0"],
-                                  ["bench", "env", "--worlds", "4k"], ["sweep", "fig3", "--jobs", "0"]])
+def test_a_count_flag_takes_a_whole_number_in_scientific_notation(tmp_path):
+    from tirelay.cli import build_parser
+
+    args = build_parser().parse_args(["train", "--out", str(tmp_path), "--steps", "1.5e5", "--worlds", "2.5e2"])
+    assert (args.steps, args.worlds) == (150_000, 250)
+
+
+@pytest.mark.parametrize("argv", [["rollout", "--steps", "2.55e1"], ["rollout", "--worlds", "1.5"],
+                                  ["train", "--out", "x", "--steps", "2.5e-1"], ["render", "--steps", "1__0"],
+                                  ["bench", "env", "--worlds", "4k"], ["sweep", "fig3", "--jobs", "0"],
+                                  ["rollout", "--steps", "nan"], ["rollout", "--steps", "1e400"]])
 def test_non_integer_counts_are_refused_with_the_value(argv, capsys):
     with pytest.raises(SystemExit) as e:
         main(argv)

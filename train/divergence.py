@@ -26,18 +26,20 @@ LEARNING_RATES = {"mappo": ("lr", "critic_lr"), "mixgreedy": ("lr", "critic_lr")
 class Diverged(ArithmeticError):
     """`quantity` (e.g. 'value_loss', 'critic parameters', 'actions') of replica `replica` (seed
     `seed`; None where it is not one replica's) became `value` (NaN or ±inf) at `iteration`.
-    `kept` and `then` (what is intact, how to go on) are set by the trainer."""
+    `kept`, `change` and `then` (what is intact, what to change, the command that goes on) are
+    set by the trainer."""
 
-    def __init__(self, quantity: str, value: float, iteration: int, replica: int | None, seed: int | None,
-                 kept: str = "", then: str = "") -> None:
+    def __init__(self, quantity: str, value: float, iteration: int, replica: int | None, seed: int | None) -> None:
         super().__init__(quantity)
         self.quantity, self.value, self.iteration = quantity, value, iteration
-        self.replica, self.seed, self.kept, self.then = replica, seed, kept, then
+        self.replica, self.seed = replica, seed
+        self.kept = self.change = self.then = ""
 
     def __str__(self) -> str:
         where = "" if self.replica is None else f" in replica {self.replica} (seed {self.seed})"
+        go_on = f"{self.change}, then {self.then}" if self.change and self.then else self.change or self.then
         parts = [f"training diverged at iteration {self.iteration}: {self.quantity} became {self.value}{where}",
-                 self.kept, self.then]
+                 self.kept, go_on]
         return "; ".join(p for p in parts if p)
 
 

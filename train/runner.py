@@ -147,7 +147,7 @@ def train(run_dir: str | Path, env_cfg: RelayConfig | None = None, tc: TrainConf
         except Diverged as e:
             tc = kept["tc"]
             e.kept, command = _what_is_kept(run_dir, kept)
-            e.then = f"{advice(tc)}, then {command} {lower_rates_flags(tc)}"
+            e.change, e.then = advice(tc), f"{command} {lower_rates_flags(tc)}"
             raise
 
 

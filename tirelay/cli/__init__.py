@@ -32,7 +32,8 @@ examples:
 Every command that prints results also takes --json PATH and writes the same numbers there.
 Configs: --config FILE.toml (fields at top level or under [env]), then --set key=value
 (repeatable; values in TOML syntax, e.g. --set n_nfz=[1,5] --set nfz_mode=block).
-Counts take 1000, 1_000 or 1e3. Ctrl-C stops cleanly: `train` keeps a checkpoint to --resume.
+Counts take any notation of a whole number: 1000, 1_000, 1e3, 1.5e5. Ctrl-C stops cleanly: `train`
+keeps a checkpoint to --resume; a full disk or a diverging learner stops it with one line.
 """
 
 GROUPS = (world, render, train, sweep)

@@ -7,20 +7,29 @@ from __future__ import annotations
 
 import argparse
 import re
+from decimal import Decimal
 from pathlib import Path
 
-# Counts: digits with optional underscores, optionally times a power of ten (2e6, 1_000, 1000).
-_COUNT = re.compile(r"[+-]?\d[\d_]*(?:[eE]\+?\d+)?")
+# Counts: a decimal number, with underscores between digits and a power of ten, whose value
+# is whole (1000, 1_000, 1e3, 1.5e5); read exactly, never through a float.
+_COUNT = re.compile(r"[+-]?\d(?:_?\d)*(?:\.\d(?:_?\d)*)?(?:[eE][+-]?\d+)?")
+MAX_COUNT_DIGITS = 30  # a bound on 10**exponent, so a typo such as 1e999999999 is refused, not computed
 
 
 def count(text: str) -> int:
-    """An integer flag value, written 1000, 1_000 or 1e3; a non-integer such as 2.5e2 is refused
-    (write 250), so a typo never silently rounds."""
+    """An integer flag value in any notation whose value is whole: 1000, 1_000, 1e3, 1.5e5, 2.5e2;
+    one that is not (2.55e1 = 25.5) is refused, so a typo never silently rounds."""
     t = text.strip()
-    if not _COUNT.fullmatch(t) or "__" in t or t.endswith("_"):
-        raise argparse.ArgumentTypeError(f"expected a whole number such as 200, 2e2 or 2_000, got {text!r}")
-    mantissa, _, exponent = t.lower().partition("e")
-    return int(mantissa.replace("_", "")) * 10 ** int(exponent or 0)
+    example = "such as 200, 2e2, 1.5e5 or 2_000"
+    if not _COUNT.fullmatch(t):
+        raise argparse.ArgumentTypeError(f"expected a whole number {example}, got {text!r}")
+    value = Decimal(t.replace("_", ""))
+    if value.adjusted() >= MAX_COUNT_DIGITS:
+        raise argparse.ArgumentTypeError(f"expected a whole number below 1e{MAX_COUNT_DIGITS}, got {text!r}")
+    if value != value.to_integral_value():
+        raise argparse.ArgumentTypeError(f"expected a whole number {example}, got {text!r} (= {value.normalize():f}, "
+                                         "not whole)")
+    return int(value)
 
 
 def positive_count(text: str) -> int:
@@ -107,6 +116,20 @@ def load_run_config(args: argparse.Namespace, base=None, train_ok: bool = False)
         cfg, table = read_run_config(args.config)
     env, train = split_overrides(args.overrides, train_ok)
     return cfg.with_overrides(env), {**table, **train}
+
+
+def holding_run_folders(paths, doing: str):
+    """Hold (tirelay.locks) every run folder that one of the output `paths` (None: no output) is
+    written into, for the body: a folder where `tirelay train` runs refuses a second writer."""
+    from contextlib import ExitStack
+
+    from tirelay import locks
+
+    stack = ExitStack()
+    for folder in sorted({Path(p).parent for p in paths if p}):
+        if locks.lock_path(folder).exists():  # a run folder: train leaves its lock file there
+            stack.enter_context(locks.hold(folder, doing))
+    return stack
 
 
 def write_json(path: str | None, payload: dict) -> None:

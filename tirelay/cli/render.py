@@ -8,7 +8,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from tirelay.cli.options import count, finish_command, load_config, write_json
+from tirelay.cli.options import count, finish_command, holding_run_folders, load_config, write_json
 from tirelay.types import POLICIES
 
 DEFAULT_OUT = "media/rollout.mp4"
@@ -158,11 +158,16 @@ def write_video(renderer, path: str, fps: float, codec: str = "auto", progress: 
 
 # ----------------------------------------------------------------- commands
 def cmd_render(args) -> int:
+    _check_args(args)
+    out = args.out or (None if args.snapshot else DEFAULT_OUT)
+    with holding_run_folders([out, args.snapshot], "tirelay render"):
+        return _render(args, out)
+
+
+def _render(args, out: str | None) -> int:
     from tirelay.render import Renderer
     from tirelay.render.video import VideoWriterError, check_codec, write_png
 
-    _check_args(args)
-    out = args.out or (None if args.snapshot else DEFAULT_OUT)
     snap_steps = _parse_steps(args.snapshot_steps, args.steps + 1) if args.snapshot else []
     try:
         if out:

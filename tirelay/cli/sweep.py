@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from tirelay import locks
 from tirelay.cli.options import positive_count
 
 SWEEP_EPILOG = """\
@@ -16,7 +17,8 @@ examples:
   tirelay report runs/fig3-quick               # figures and report.md
 
 Rerunning the same command skips finished runs (those with result.json) and resumes the
-others from their last checkpoint. Ctrl-C (or SIGTERM) passes the signal to the running
+others from their last checkpoint. Two sweeps on one folder split its runs: each skips the
+runs the other holds and, once its own are done, waits for those. Ctrl-C (or SIGTERM) passes the signal to the running
 workers, which stop at an iteration boundary with a checkpoint; the same command resumes
 everything. Bundled sweeps: fig3 (fig4), fig5, fig6 (fig8), fig7,
 fig10, fig11a, fig11b (the paper); scaling, a2g (beyond it); lanes (a check of
@@ -86,7 +88,8 @@ def _cmd_sweep(args) -> int:
         st = states[run.name]
         est = ex.estimate_seconds(plan, run) if st in ("new", "resume") else 0.0
         total += est
-        rows.append([run.name, st,
+        pid = locks.holder(out / run.name) if st != "finished" else None
+        rows.append([run.name, st if pid is None else f"{st}, held by process {pid or '?'}",
                      run.train.get("seeds", "?"), f"{run.train.get('steps', 0):,}", f"{est / 60:.1f}" if est else "-"])
     print(f"sweep {plan.name}, budget {plan.budget}: {len(plan.runs)} runs in {out}/"
           + (f" ({plan.budget_description})" if plan.budget_description else ""))
@@ -103,10 +106,13 @@ def _cmd_sweep(args) -> int:
         codes = ex.run_ray(out, todo, args.ray, args.jobs if args.jobs > 1 else None)
     else:
         codes = ex.run_local(out, todo, args.jobs)
-    failed = sorted(n for n, rc in codes.items() if rc != 0)
+    failed = sorted(n for n, rc in codes.items() if rc not in (0, ex.HELD_EXIT))
     finished = [r.name for r in plan.runs if ex.run_state(out, r) == "finished"]
+    elsewhere = sorted(n for n, rc in codes.items() if rc == ex.HELD_EXIT and n not in finished)
     print(f"\n{len(finished)}/{len(plan.runs)} runs finished in {out}/"
-          + (f"; {len(failed)} failed: {', '.join(failed)} (see {out}/logs/)" if failed else ""))
+          + (f"; {len(failed)} failed: {', '.join(failed)} (see {out}/logs/)" if failed else "")
+          + (f"; {len(elsewhere)} held by other processes: {', '.join(elsewhere)} (rerun the sweep once they "
+             "are done)" if elsewhere else ""))
     print(f"report: tirelay report {out}")
     return 1 if failed else 0
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 from dataclasses import fields
 
-from tirelay.cli.options import (add_config_args, count, finish_command, load_run_config, positive_count,
-                                  split_overrides, write_json)
+from tirelay.cli.options import (add_config_args, count, finish_command, holding_run_folders, load_run_config,
+                                  positive_count, split_overrides, write_json)
 from tirelay.config import field_docs
 from tirelay.train.config import (ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, LANE_SPLITS, LANES_IN,
                                   PRESETS, PRETRAINS, TANHS, TrainConfig)
@@ -146,6 +146,11 @@ def _cmd_train(args, names: set[str]) -> int:
 
 
 def _cmd_eval(args) -> int:
+    with holding_run_folders([args.json], "tirelay eval --json"):
+        return _eval(args)
+
+
+def _eval(args) -> int:
     from tirelay.policies import make_policy
     from tirelay.tables import metrics_table
     from tirelay.train.evaluate import EVAL_SEED, across_replicas, evaluate

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tirelay.io import publish_mode
+from tirelay.io import publish_mode, reporting_failure
 
 CODECS = ("auto", "h264", "mp4v")
 INSTALL_HINT = "pip install av, or pip install -e '.[video]'"
@@ -134,9 +134,10 @@ class VideoWriter:
         if not (fps > 0 and width > 0 and height > 0):
             raise ValueError(f"need fps > 0 and a positive frame size, got fps={fps}, {width}x{height}")
         self.width, self.height, self.fps, self.frames = int(width), int(height), float(fps), 0
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.stem}.", suffix=".tmp.mp4")
-        os.close(fd)
+        with reporting_failure(self.path):
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=self.path.parent, prefix=f".{self.path.stem}.", suffix=".tmp.mp4")
+            os.close(fd)
         self._tmp = Path(tmp)
         try:
             self._backend = self._open(codec, crf, preset)
@@ -173,17 +174,19 @@ class VideoWriter:
         if bgr.shape != (self.height, self.width, 3) or bgr.dtype != np.uint8:
             raise ValueError(f"frames must be ({self.height}, {self.width}, 3) uint8 BGR, got "
                              f"{bgr.shape} {bgr.dtype}")
-        self._backend.write(np.ascontiguousarray(_even(bgr)))
+        with reporting_failure(self.path):  # PyAV raises a full disk as an OSError
+            self._backend.write(np.ascontiguousarray(_even(bgr)))
         self.frames += 1
 
     def close(self) -> None:
         """Finish the file and move it to `path` (atomically)."""
         try:
-            self._backend.close()
-            if self.frames == 0:
-                raise ValueError(f"no frames were written to {self.path}")
-            publish_mode(self._tmp)
-            os.replace(self._tmp, self.path)
+            with reporting_failure(self.path):
+                self._backend.close()
+                if self.frames == 0:
+                    raise ValueError(f"no frames were written to {self.path}")
+                publish_mode(self._tmp)
+                os.replace(self._tmp, self.path)
         finally:
             self._tmp.unlink(missing_ok=True)
 

@@ -3,23 +3,27 @@
 Sweep folder layout:
     sweep.json          the plan (runs, resolved configs, evaluation, paper values)
     plans/RUN.toml      the run's config: `tirelay train --config plans/RUN.toml --out RUN`
-    logs/RUN.log        the worker's output; logs/RUN.lock is held while a worker runs
+    logs/RUN.log        the worker's output
     RUN/                a normal trainer run folder (config.toml, metrics.csv, checkpoint.pt, ...)
+    RUN/run.lock        held while a worker (or anything else) writes the run (tirelay.locks)
     RUN/result.json     written atomically last: the run is finished exactly when it exists
 
 A worker (`tirelay sweep-run SWEEP_DIR RUN`) calls the trainer (`runner.train`, resuming
 by the trainer's rule when the run folder exists), evaluates the final policy and writes result.json. Workers are
 subprocesses (locally, or inside Ray tasks) in their own process group, that die with their
-parent (PR_SET_PDEATHSIG), and each holds its run's lock, so a killed sweep leaves no orphan
-writing into a run and a rerun can never train one run twice at once. Ctrl-C or SIGTERM to
-the sweep is passed to each running worker once (a terminal's Ctrl-C reaches only the
-sweep); the workers stop at an iteration boundary with a checkpoint and the sweep waits.
+parent (PR_SET_PDEATHSIG), and each holds its run folder (tirelay.locks, the trainer's lock),
+so a killed sweep leaves no orphan writing into a run and no run is ever trained twice at
+once. Two sweeps on one folder split its runs: a sweep skips a run that another process holds
+(its worker exits HELD_EXIT when it finds the run taken after all), goes on with the others,
+and at its end waits for the skipped ones: finished there, or taken up here where their holder
+stopped without finishing. Ctrl-C or SIGTERM to the sweep is passed to each running worker
+once (a terminal's Ctrl-C reaches only the sweep); the workers stop at an iteration boundary
+with a checkpoint and the sweep waits.
 """
 
 from __future__ import annotations
 
 import ctypes
-import fcntl
 import json
 import os
 import signal
@@ -30,7 +34,8 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from tirelay.io import atomic_write_json, atomic_write_text
+from tirelay import locks
+from tirelay.io import WriteFailed, atomic_write_json, atomic_write_text, reporting_failure
 from tirelay.train.config import OFFPOLICY_ALGOS
 from tirelay.train.experiments.sweep import RunPlan, SweepError, SweepPlan
 
@@ -47,6 +52,8 @@ TRAIN_WORLD_STEPS_PER_S = 25000.0
 OFFPOLICY_WORLD_STEPS_PER_S = 6000.0
 EVAL_WORLD_STEPS_PER_S = 100000.0
 WORKER_START_S = 10.0
+# A worker's exit code when another process holds its run (sysexits' EX_TEMPFAIL: try again later).
+HELD_EXIT = 75
 
 
 # ------------------------------------------------------------------ folder and state
@@ -123,76 +130,75 @@ def prepare_sweep_dir(sweep_dir: Path, plan: SweepPlan) -> list[str]:
 
 
 # ------------------------------------------------------------------ the worker
-@contextmanager
-def run_lock(sweep_dir: Path, name: str, wait_s: float = 30.0):
-    """Exclusive lock of one run (released by the kernel when its holder dies)."""
-    path = Path(sweep_dir) / "logs" / f"{name}.lock"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "a+") as f:
-        deadline = time.monotonic() + wait_s
-        while True:
-            try:
-                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                break
-            except BlockingIOError:
-                if time.monotonic() > deadline:
-                    raise SweepError(f"run {name} is being trained by another process (lock {path} held "
-                                     f"for {wait_s:.0f} s); let it finish or stop it first") from None
-                time.sleep(0.2)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
-
-
 def worker(sweep_dir: str | Path, name: str) -> int:
-    """Train (or resume) run `name` of the sweep, evaluate it, write its result.json."""
-    from tirelay import interrupts
-    from tirelay.train.config import TrainConfig, read_run_config
-    from tirelay.train.experiments.run_eval import evaluate_run
-    from tirelay.train.runner import train
-
+    """Train (or resume) run `name` of the sweep, evaluate it, write its result.json; HELD_EXIT
+    (and nothing done) when another process holds the run."""
     sweep_dir = Path(sweep_dir)
     plan = load_plan(sweep_dir)
     run = plan.run(name)
-    run_dir = sweep_dir / name
-    with run_lock(sweep_dir, name):
-        if read_result(run_dir) is not None:
-            print(f"run {name} is already finished ({run_dir / RESULT_NAME})")
-            return 0
-        check_run_folder(sweep_dir, run)
-        t0 = time.time()
-        try:
-            if (run_dir / "config.toml").exists():  # the trainer's resume rule
-                ckpt = run_dir / "checkpoint.pt"
-                print(f"run {name}: " + (f"resuming from {ckpt}" if ckpt.exists() else
-                                         f"no checkpoint yet; starting again from {run_dir / 'config.toml'}"),
-                      flush=True)
-                learner = train(run_dir, resume=True, progress=False)
-            else:
-                plan_file = sweep_dir / "plans" / f"{name}.toml"
-                print(f"run {name}: training {plan_file} in {run_dir}", flush=True)
-                env, table = read_run_config(plan_file)
-                learner = train(run_dir, env, TrainConfig.from_saved(table), progress=False)
-        except interrupts.Interrupted as e:  # the trainer kept what it could; the sweep, not train, resumes it
-            raise interrupts.Interrupted(e.signum, f"run {name} stopped {e.where}; rerunning the sweep resumes it",
-                                         e.where) from None
-        learner.close()  # its lane processes, if any
-        print(f"run {name}: trained {learner.tc.seeds} replica(s) for {learner.env_steps:,} world-steps each "
-              f"({learner.iteration} iterations)", flush=True)
-        ev = plan.evaluate
-        print(f"run {name}: evaluating on {ev['episodes']} fresh worlds per replica and setting", flush=True)
-        evaluation = evaluate_run(run_dir, ev["episodes"], ev["deterministic"], ev["seed"], ev["at"],
-                                  ev.get("builtin", []))
-        result = {"format": RESULT_FORMAT, "version": 1, "sweep": plan.name, "budget": plan.budget, "run": name,
-                  "label": run.label, "params": run.params, "evaluation": evaluation,
-                  "worker_wall_s": time.time() - t0,
-                  "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
-        atomic_write_json(run_dir / RESULT_NAME, json.loads(json.dumps(result, default=float)))
-        r = evaluation["settings"][0]["across"]["return"]
-        print(f"run {name}: finished; evaluated return {r['mean']:.2f} ± {r['ci95']:.2f} (95% CI over "
-              f"{r['n']} seeds)", flush=True)
+    try:
+        with locks.hold(sweep_dir / name, "a sweep's worker"):
+            return _work(sweep_dir, plan, run)
+    except locks.FolderHeld as e:
+        print(f"run {name} is held by process {e.pid or '?'} ({e.doing or 'unknown'}): skipped here", flush=True)
+        return HELD_EXIT
+
+
+def _work(sweep_dir: Path, plan: SweepPlan, run: RunPlan) -> int:
+    from tirelay import interrupts
+    from tirelay.train.config import TrainConfig, read_run_config
+    from tirelay.train.divergence import Diverged
+    from tirelay.train.experiments.run_eval import evaluate_run
+    from tirelay.train.runner import train
+
+    name, run_dir = run.name, sweep_dir / run.name
+    if read_result(run_dir) is not None:
+        print(f"run {name} is already finished ({run_dir / RESULT_NAME})")
         return 0
+    check_run_folder(sweep_dir, run)
+    t0 = time.time()
+    try:
+        if (run_dir / "config.toml").exists():  # the trainer's resume rule
+            ckpt = run_dir / "checkpoint.pt"
+            print(f"run {name}: " + (f"resuming from {ckpt}" if ckpt.exists() else
+                                     f"no checkpoint yet; starting again from {run_dir / 'config.toml'}"),
+                  flush=True)
+            learner = train(run_dir, resume=True, progress=False)
+        else:
+            plan_file = sweep_dir / "plans" / f"{name}.toml"
+            print(f"run {name}: training {plan_file} in {run_dir}", flush=True)
+            env, table = read_run_config(plan_file)
+            learner = train(run_dir, env, TrainConfig.from_saved(table), progress=False)
+    except interrupts.Interrupted as e:  # the trainer kept what it could; the sweep, not train, resumes it
+        raise interrupts.Interrupted(e.signum, f"run {name} stopped {e.where}; rerunning the sweep resumes it",
+                                     e.where) from None
+    except WriteFailed as e:  # the sweep, not `tirelay train`, goes on with it
+        e.then = f"{e.once}, rerun the sweep: it resumes run {name}"
+        raise
+    except Diverged as e:  # the sweep plans the run's config: a lower rate is a change of the sweep file
+        e.then = f"change them in the sweep file and run it into a new --out (run {name} as planned diverges again)"
+        raise
+    learner.close()  # its lane processes, if any
+    print(f"run {name}: trained {learner.tc.seeds} replica(s) for {learner.env_steps:,} world-steps each "
+          f"({learner.iteration} iterations)", flush=True)
+    ev = plan.evaluate
+    print(f"run {name}: evaluating on {ev['episodes']} fresh worlds per replica and setting", flush=True)
+    evaluation = evaluate_run(run_dir, ev["episodes"], ev["deterministic"], ev["seed"], ev["at"],
+                              ev.get("builtin", []))
+    result = {"format": RESULT_FORMAT, "version": 1, "sweep": plan.name, "budget": plan.budget, "run": name,
+              "label": run.label, "params": run.params, "evaluation": evaluation,
+              "worker_wall_s": time.time() - t0,
+              "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    try:
+        atomic_write_json(run_dir / RESULT_NAME, json.loads(json.dumps(result, default=float)))
+    except WriteFailed as e:
+        e.kept = f"run {name} is trained (its checkpoint is intact)"
+        e.then = f"{e.once}, rerun the sweep: it evaluates run {name} again and writes its result"
+        raise
+    r = evaluation["settings"][0]["across"]["return"]
+    print(f"run {name}: finished; evaluated return {r['mean']:.2f} ± {r['ci95']:.2f} (95% CI over "
+          f"{r['n']} seeds)", flush=True)
+    return 0
 
 
 # ------------------------------------------------------------------ launching workers
@@ -218,9 +224,15 @@ def worker_env(jobs: int) -> dict[str, str]:
 
 
 def start_worker(sweep_dir: Path, name: str, jobs: int = 1) -> subprocess.Popen:
-    log = open(Path(sweep_dir) / "logs" / f"{name}.log", "a")
-    log.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} worker start (pid of sweep {os.getpid()})\n")
-    log.flush()
+    path = Path(sweep_dir) / "logs" / f"{name}.log"
+    with reporting_failure(path):
+        log = open(path, "a")
+        try:
+            log.write(f"\n=== {time.strftime('%Y-%m-%d %H:%M:%S')} worker start (pid of sweep {os.getpid()})\n")
+            log.flush()
+        except OSError:
+            log.close()
+            raise
     try:
         return subprocess.Popen(worker_command(sweep_dir, name), stdout=log, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, env=worker_env(jobs), preexec_fn=_die_with_parent,
@@ -275,24 +287,50 @@ def _run_local_loop(sweep_dir: Path, pending: list, running: dict, codes: dict, 
     from tirelay import interrupts
 
     forwarded = False
-    while pending or running:
+    held: dict[str, int] = {}  # runs another process holds (another sweep's worker): name -> its PID
+    waiting = False
+    while pending or running or held:
         signum = interrupts.requested()
         if signum is not None and not forwarded:
             pending.clear()
+            held.clear()  # theirs to finish
             for name, (proc, _) in running.items():
                 proc.send_signal(signum)
                 say(f"[stop]  {name}: passed {signal.Signals(signum).name}; waiting for its checkpoint")
             forwarded = True
         while pending and len(running) < jobs:
             name = pending.pop(0)
+            pid = locks.holder(Path(sweep_dir) / name)
+            if pid is not None:
+                held[name] = pid
+                say(f"[held]  {name}: process {pid or '?'} holds it; going on with the other runs")
+                continue
             running[name] = (start_worker(sweep_dir, name, jobs), time.time())
             say(f"[start] {name}")
         for name, (proc, t0) in list(running.items()):
             rc = proc.poll()
-            if rc is not None:
-                del running[name]
-                codes[name] = rc
-                _say_done(say, sweep_dir, name, rc, time.time() - t0, forwarded)
+            if rc is None:
+                continue
+            del running[name]
+            if rc == HELD_EXIT:  # another process took it between the look above and the worker's lock
+                held[name] = locks.holder(Path(sweep_dir) / name) or 0
+                say(f"[held]  {name}: another process took it first; going on with the other runs")
+                continue
+            codes[name] = rc
+            _say_done(say, sweep_dir, name, rc, time.time() - t0, forwarded)
+        if held and not pending and not running:  # this sweep's own runs are done: wait for the held ones
+            if not waiting:
+                say(f"[wait]  {len(held)} run(s) held by other processes ({', '.join(held)}); waiting for them")
+                waiting = True
+            for name in list(held):
+                if locks.holder(Path(sweep_dir) / name) is None:
+                    del held[name]
+                    if read_result(Path(sweep_dir) / name) is not None:
+                        codes[name] = 0
+                        say(f"[done]  {name} (by another process)")
+                    else:  # its holder stopped before the end: it resumes here
+                        pending.append(name)
+                        say(f"[free]  {name}: its holder stopped before finishing; this sweep takes it up")
         time.sleep(0.2)
 
 
@@ -338,7 +376,10 @@ def run_ray(sweep_dir: Path, names: list[str], address: str, jobs: int | None, s
                         say(f"[ray error] {name}: {type(e).__name__}: {str(e).splitlines()[0][:200]}")
                         rc = 1
                     codes[name] = rc
-                    _say_done(say, sweep_dir, name, rc, time.time() - t_start[name], cancelled)
+                    if rc == HELD_EXIT:
+                        say(f"[held]  {name}: another process holds it; not run here")
+                    else:
+                        _say_done(say, sweep_dir, name, rc, time.time() - t_start[name], cancelled)
     finally:
         for ref in refs:
             ray.cancel(ref, force=True)
