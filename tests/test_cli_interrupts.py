@@ -133,7 +133,8 @@ def test_a_signal_during_a_checkpoint_write_leaves_a_whole_checkpoint(config_fil
     run_dir = tmp_path / "run"
     proc = start(["train", "--config", str(config_file), "--out", str(run_dir), "--no-progress"], slow_writes=True)
     seen = []
-    wait_for(lambda: seen.append(proc.stderr.readline()) or "WRITING CHECKPOINT" in seen[-1], proc)
+    # the second write (the first is the one before the first update)
+    wait_for(lambda: seen.append(proc.stderr.readline()) or "".join(seen).count("WRITING CHECKPOINT") == 2, proc)
     proc.send_signal(signal.SIGTERM)  # in the middle of save_checkpoint at iteration 25
     out, err = proc.communicate(timeout=60)
     err = "".join(seen) + err
