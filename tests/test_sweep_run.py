@@ -4,7 +4,6 @@ finished runs, with the same results as an uninterrupted sweep."""
 
 from __future__ import annotations
 
-import fcntl
 import json
 import os
 import re
@@ -142,13 +141,9 @@ def test_the_report_has_every_table_column_and_figure(finished, tmp_path):
 
 
 def _lock_is_free(out, name) -> bool:
-    with open(out / "logs" / f"{name}.lock", "a+") as f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            return False
-        fcntl.flock(f, fcntl.LOCK_UN)
-        return True
+    from tirelay import locks
+
+    return locks.holder(out / name) is None
 
 
 def test_kill_9_then_rerun_skips_finished_runs_and_resumes_the_rest(sweep_file, finished, tmp_path):
