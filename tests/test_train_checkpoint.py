@@ -53,8 +53,8 @@ def test_a_non_empty_run_folder_is_not_overwritten_without_resume(uninterrupted)
 
 def test_resume_refuses_to_change_what_defines_the_run(uninterrupted):
     full_dir, _ = uninterrupted
-    with pytest.raises(ValueError, match="lr is 0.0005 there, got 0.1"):
-        train(full_dir, resume=True, resume_changes={"lr": 0.1}, progress=False)
+    with pytest.raises(ValueError, match="gamma is 0.99 there, got 0.5"):  # (learning rates may change)
+        train(full_dir, resume=True, resume_changes={"gamma": 0.5}, progress=False)
 
 
 @pytest.mark.parametrize("content", [b"", b"garbage, not a checkpoint", b"PK\x03\x04truncated zip"])

@@ -133,11 +133,13 @@ def holding_run_folders(paths, doing: str):
 
 
 def write_json(path: str | None, payload: dict) -> None:
-    """Write `payload` to --json PATH (if given) atomically, and say so."""
+    """Write `payload` to --json PATH (if given) atomically, and say so; a run folder it goes into
+    is held while it is written (`holding_run_folders`)."""
     if path:
         import json
 
         from tirelay.io import atomic_write_json
 
-        atomic_write_json(Path(path), json.loads(json.dumps(payload, default=float)))
+        with holding_run_folders([path], "a --json write"):
+            atomic_write_json(Path(path), json.loads(json.dumps(payload, default=float)))
         print(f"wrote {path}")
