@@ -5,8 +5,9 @@ from __future__ import annotations
 import argparse
 from dataclasses import fields
 
-from tirelay.cli.options import (add_config_args, add_planner_args, count, finish_command, load_run_config,
-                                  planner_line, policy_kwargs, positive_count, split_overrides, write_json)
+from tirelay.cli.options import (add_config_args, add_planner_args, count, finish_command, holding_run_folders,
+                                  load_run_config, planner_line, policy_kwargs, positive_count, split_overrides,
+                                  write_json)
 from tirelay.config import field_docs
 from tirelay.train.config import (ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, LANE_SPLITS, LANES_IN,
                                   PRESETS, PRETRAINS, TANHS, TrainConfig)
@@ -149,6 +150,11 @@ def _cmd_train(args, names: set[str]) -> int:
 
 
 def _cmd_eval(args) -> int:
+    with holding_run_folders([args.json], "tirelay eval --json"):
+        return _eval(args)
+
+
+def _eval(args) -> int:
     from tirelay.policies import make_policy
     from tirelay.rollout import paired_gain
     from tirelay.tables import metrics_table
