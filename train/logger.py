@@ -105,6 +105,23 @@ def read_metrics(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
+def last_logged_return(path: Path) -> float:
+    """The mean training return over replicas of the last iteration in metrics.csv `path` that finished
+    episodes (what a resumed run's progress bar starts from); NaN if none did or there is no file."""
+    try:
+        rows = read_metrics(path)
+    except OSError:
+        return math.nan
+    last: dict[str, list[float]] = {}
+    for r in rows:
+        if r.get("return_mean"):
+            last.setdefault(r["iteration"], []).append(float(r["return_mean"]))
+    if not last:
+        return math.nan
+    values = last[max(last, key=int)]
+    return sum(values) / len(values)
+
+
 def _cohort_steps(run_dir: Path) -> int:
     """World-steps per replica in which every world finishes at least one episode (max_steps x worlds),
     from the run's config.toml; 0 if it cannot be read."""
@@ -153,16 +170,17 @@ def plot_learning_curve(run_dir: Path, title: str = "") -> Path:
             curves["eval_return"].setdefault(int(r["seed"]), {})[int(r["env_steps"])] = float(r["eval_return"])
     for column, what, style in (("return_mean", "training", "-"), ("eval_return", "evaluation", "--")):
         by_seed = curves[column]
+        color = "black" if column == "return_mean" else "tab:red"
         for seed, pts in sorted(by_seed.items()):
             xs = sorted(pts)
-            ax.plot(xs, [pts[x] for x in xs], style, lw=1, alpha=0.4, label=f"{what}, seed {seed}")
+            alone = dict(lw=2.2, color=color) if len(by_seed) == 1 else dict(lw=1, alpha=0.4)
+            ax.plot(xs, [pts[x] for x in xs], style, label=f"{what}, seed {seed}", **alone)
         if by_seed:
             drawn = True
             common = sorted(set.intersection(*(set(p) for p in by_seed.values())))
-            if common:
+            if common and len(by_seed) > 1:  # one seed: its own line is the curve
                 ax.plot(common, [sum(p[x] for p in by_seed.values()) / len(by_seed) for x in common], style,
-                        lw=2.2, color="black" if column == "return_mean" else "tab:red",
-                        label=f"{what}, mean of {len(by_seed)} seeds")
+                        lw=2.2, color=color, label=f"{what}, mean of {len(by_seed)} seeds")
     ax.set_xlabel("env steps (world-steps per replica)")
     ax.set_ylabel("episode return")
     ax.set_title(title or Path(run_dir).name)

@@ -28,7 +28,7 @@ from tirelay.train.checkpoint import CHECKPOINT_NAME, configs_of, load_checkpoin
 from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig, read_run_config, run_config_toml
 from tirelay.train.eval_curve import EvalCurve
 from tirelay.train.learners.population import PopulationLearner
-from tirelay.train.logger import MetricsLog, plot_learning_curve
+from tirelay.train.logger import MetricsLog, last_logged_return, plot_learning_curve
 
 # TrainConfig fields that a resumed run may change (the rest define the run).
 RESUMABLE_CHANGES = ("steps", "checkpoint_every", "tensorboard", "threads", "lanes_in", "lane_split", "eval_every",
@@ -180,7 +180,7 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
     curve = EvalCurve(tc.eval_worlds)
     done_here = 0
     saved_at = None  # iteration of the last checkpoint written by this call
-    last_return = math.nan
+    last_return = last_logged_return(run_dir / "metrics.csv") if resumed else math.nan  # the bar's ret=
     try:  # signals are deferred (train()): the loop stops at the next iteration boundary
         while learner.env_steps < tc.steps and not interrupts.requested():
             t0 = time.perf_counter()
@@ -198,7 +198,7 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
             if finished:
                 last_return = sum(finished) / len(finished)
             bar.update(min(learner.env_steps, tc.steps) - bar.n)
-            bar.set_postfix(sps=f"{sps:,.0f}", ret=f"{last_return:.1f}", eps=f"{metrics['eps'][0]:.3f}")
+            bar.set_postfix(sps=f"{sps:,.0f}", ret="-" if math.isnan(last_return) else f"{last_return:.1f}", eps=f"{metrics['eps'][0]:.3f}")
             if learner.iteration % tc.checkpoint_every == 0:
                 save_checkpoint(run_dir / CHECKPOINT_NAME, learner, {"wall_s": wall})
                 saved_at = learner.iteration

@@ -6,8 +6,10 @@ One module per command group, each with `register(sub, bench_sub)`:
     train   train, eval, bench train
     sweep   sweep, sweep-run, report
 Building the parser imports no torch and no Taichi (help is instant); a command imports
-what it needs when it runs. `main` turns the errors users can fix into one line (exit 2)
-and Ctrl-C / SIGTERM into one line (exit 130 / 143; tirelay.interrupts).
+what it needs when it runs, after its `check` (set_defaults) has refused what it can without
+them: a bad config, run folder or checkpoint path fails in well under a second. `main` turns
+the errors users can fix into one line (exit 2; a misspelt flag gets the closest ones,
+tirelay.cli.parser) and Ctrl-C / SIGTERM into one line (exit 130 / 143; tirelay.interrupts).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import argparse
 import sys
 
 from tirelay.cli import render, sweep, train, world
+from tirelay.cli.parser import ForgivingParser
 
 EPILOG = """\
 examples:
@@ -39,7 +42,7 @@ USER_ERRORS = (ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryEr
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = ForgivingParser(
         prog="tirelay", description="Massively parallel multi-UAV air-ground relay simulator and learners.",
         epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -80,6 +83,8 @@ def _run(args: argparse.Namespace) -> int:
         return 2
     name = _name(args)
     try:
+        if getattr(args, "check", None) is not None:  # what can be refused before torch and Taichi load
+            args.check(args)
         if getattr(args, "heavy", False):
             print(f"tirelay {name}: loading torch and Taichi, compiling kernels (cached after the first run)...",
                   file=sys.stderr, flush=True)

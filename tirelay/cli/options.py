@@ -76,15 +76,43 @@ def split_overrides(assignments: list[str], train_ok: bool = False) -> tuple[lis
 
 
 def finish_command(p: argparse.ArgumentParser, func, seed: str | None = None, json: bool = True,
-                   config_what: str = ENV_FILE) -> None:
+                   config_what: str = ENV_FILE, check=None) -> None:
     """The options a command that runs worlds ends with: --seed (`seed` says what it seeds),
-    --config/--set, --json; then its function (it loads torch and Taichi)."""
+    --config/--set, --json; then its function (it loads torch and Taichi) and `check`, what
+    can be refused before they load (default: the config of --config and --set)."""
     if seed:
         add_seed_arg(p, seed)
     add_config_args(p, config_what)
     if json:
         add_json_arg(p)
-    p.set_defaults(func=func, heavy=True)
+    p.set_defaults(func=func, heavy=True, check=check or load_config)
+
+
+def check_override_names(assignments: list[str], train_ok: bool = False) -> None:
+    """Refuse --set names that are no config field (closest names given), before any config is
+    built: for commands whose base config comes from a checkpoint."""
+    from dataclasses import fields
+
+    from tirelay.config import RelayConfig, unknown_fields_error
+
+    env, _ = split_overrides(assignments, train_ok)
+    known = [f.name for f in fields(RelayConfig)]
+    for a in env:
+        if "=" not in a:
+            raise ValueError(f"--set expects key=value, got {a!r}")
+    unknown = {a.partition("=")[0].strip() for a in env} - set(known)
+    if unknown:
+        raise unknown_fields_error("RelayConfig", unknown, known)
+
+
+def check_checkpoint_path(path: str) -> None:
+    """A checkpoint file, or a run folder holding checkpoint.pt, must exist (checked before torch loads)."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / "checkpoint.pt"
+    if not p.exists():
+        raise FileNotFoundError(f"checkpoint not found: {p} (give a checkpoint.pt or the run folder "
+                                "`tirelay train` wrote)")
 
 
 def load_config(args: argparse.Namespace):

@@ -8,7 +8,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from tirelay.cli.options import add_planner_args, count, finish_command, load_config, policy_kwargs, write_json
+from tirelay.cli.options import (add_planner_args, check_checkpoint_path, check_override_names, count, finish_command,
+                                  load_config, policy_kwargs, write_json)
 from tirelay.types import ALL_POLICIES
 
 DEFAULT_OUT = "media/rollout.mp4"
@@ -59,7 +60,7 @@ def register(sub, bench_sub) -> None:
     p.add_argument("--codec", choices=CODECS, default="auto",
                    help="auto: H.264 if PyAV is installed, else mp4v; h264: fail without PyAV; mp4v: OpenCV")
     add_planner_args(p)
-    finish_command(p, cmd_render, seed="seed of the worlds and of the policy", json=False)
+    finish_command(p, cmd_render, seed="seed of the worlds and of the policy", json=False, check=_check_args)
 
     b = bench_sub.add_parser("render", help="frames/s of the renderer, drawing only and drawing + encoding",
                              description="Records one heuristic rollout, then measures frames per second "
@@ -123,6 +124,7 @@ def _parse_steps(text: str | None, n_frames: int) -> list[int]:
 
 
 def _check_args(args) -> None:
+    """What `render` can refuse before torch and Taichi load: the flags, the checkpoint path, the config."""
     if not 1 <= args.worlds <= MAX_WORLDS:
         raise ValueError(f"--worlds must be in [1, {MAX_WORLDS}] (tiles get unreadable beyond), got {args.worlds}")
     if args.steps < 1:
@@ -137,6 +139,16 @@ def _check_args(args) -> None:
     for flag, path, ext in (("--out", args.out, ".mp4"), ("--snapshot", args.snapshot, ".png")):
         if path and Path(path).suffix.lower() != ext:
             raise ValueError(f"{flag} must name a {ext} file, got {path}")
+    if args.snapshot:
+        _parse_steps(args.snapshot_steps, args.steps + 1)
+    if args.checkpoint:
+        if args.config:
+            raise ValueError("--config does not combine with --checkpoint (the policy runs on the config it "
+                             "was trained on); change fields with --set")
+        check_checkpoint_path(args.checkpoint)
+        check_override_names(args.overrides)
+    else:
+        load_config(args)
 
 
 def write_video(renderer, path: str, fps: float, codec: str = "auto", progress: bool = True):

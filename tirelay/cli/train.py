@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from dataclasses import fields
 
-from tirelay.cli.options import (add_config_args, add_planner_args, count, finish_command, load_run_config,
-                                  planner_line, policy_kwargs, positive_count, split_overrides, write_json)
+from tirelay.cli.options import (add_config_args, add_planner_args, check_checkpoint_path, check_override_names, count,
+                                  finish_command, load_run_config, planner_line, policy_kwargs, positive_count,
+                                  split_overrides, write_json)
+from tirelay.cli.parser import add_help_all
 from tirelay.config import field_docs
 from tirelay.train.config import (ACTIVATIONS, ALGOS, ENCODERS, EPS_CORRECTIONS, FEATURES, LANE_SPLITS, LANES_IN,
                                   PRESETS, PRETRAINS, TANHS, TrainConfig)
@@ -29,7 +32,15 @@ Ctrl-C (or SIGTERM) finishes the current iteration, writes checkpoint.pt, metric
 learning_curve.png and says how to continue (exit 130 / 143); a second Ctrl-C exits at
 once. --resume on a folder stopped before its first checkpoint starts that run again from
 the beginning, with its saved config.toml.
+
+--help shows the flags most runs need; --help-all shows every TrainConfig field's flag
+(PPO and off-policy internals, network and lane knobs), as does `tirelay config fields`.
 """
+
+# The TrainConfig fields whose flags `train --help` shows; --help-all shows the rest.
+EVERYDAY_FIELDS = {"algo", "steps", "worlds", "seeds", "seed", "rollout_steps", "lr", "encoder", "features", "pretrain",
+                   "shield", "residual", "eps", "eps_decay", "eps_min", "checkpoint_every", "eval_every",
+                   "tensorboard", "threads"}
 
 
 def threads_arg(text: str) -> int:
@@ -77,8 +88,7 @@ def register(sub, bench_sub) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="run folder (must be empty or absent unless --resume)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out from its last checkpoint (only --steps, --checkpoint-every, "
-                        "--tensorboard, --threads, --lanes-in, --lane-split, --eval-every and --eval-worlds "
-                        "may change)")
+                        "--eval-every, --eval-worlds, --tensorboard and the thread flags may change)")
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.add_argument("--preset", default="default", choices=sorted(PRESETS),
                    help="a named recipe of train fields, below --config and explicit flags: 'strong' (MAPPO on rich "
@@ -86,7 +96,8 @@ def register(sub, bench_sub) -> None:
                         "encoder: one policy for any n_uavs and n_ground) (default: default)")
     add_config_args(p, "env fields at top level or under [env], and a [train] table")
     add_train_config_flags(p)
-    p.set_defaults(func=lambda a: _cmd_train(a, names), heavy=True)
+    add_help_all(p, names - EVERYDAY_FIELDS)
+    p.set_defaults(func=lambda a: _cmd_train(a, names), heavy=True, check=lambda a: _check_train(a, names))
 
     p = sub.add_parser("eval", help="evaluate a checkpoint or a built-in policy on fresh worlds",
                        description="Run a trained policy (--checkpoint) or built-in ones (--policy) for the "
@@ -100,10 +111,15 @@ def register(sub, bench_sub) -> None:
     p.add_argument("--episodes", type=positive_count, default=1000,
                    help="episodes (= fresh worlds) per policy (default 1000)")
     p.add_argument("--replica", default="0", help="which replica of the checkpoint: an index or 'all' (default 0)")
-    p.add_argument("--deterministic", action="store_true", help="act with the Gaussian means instead of sampling")
+    p.add_argument("--stochastic", dest="deterministic", action="store_false", default=True,
+                   help="sample each action from the policy's distribution; by default a checkpoint acts with "
+                        "its means (deterministic), as the learning curve's evaluation does")
+    p.add_argument("--deterministic", dest="deterministic", action="store_true", default=True,
+                   help=argparse.SUPPRESS)  # the default now; kept so older scripts still run
     p.add_argument("--seed", type=count, default=None, help="eval worlds' seed (default 1000003)")
     add_planner_args(p)
-    finish_command(p, _cmd_eval, config_what="RelayConfig; default: the checkpoint's env, or RelayConfig()")
+    finish_command(p, _cmd_eval, config_what="RelayConfig; default: the checkpoint's env, or RelayConfig()",
+                   check=_check_eval)
 
     b = bench_sub.add_parser("train", help="end-to-end training throughput (simulator vs learner)",
                              description="World-steps/s of full training iterations (rollout + update), with "
@@ -127,7 +143,39 @@ def register(sub, bench_sub) -> None:
                         "torch intra-op threads")
     b.add_argument("--no-roofline", dest="roofline", action="store_false",
                    help="skip the FLOP count and the batched-GEMM roofline (a few seconds per measurement)")
-    finish_command(b, _cmd_bench_train)
+    finish_command(b, _cmd_bench_train, check=lambda a: load_run_config(a, train_ok=True))
+
+
+def _check_train(args, names: set[str]):
+    """What `train` refuses before torch and Taichi load: a bad config, a run folder that is not
+    empty (or has nothing to resume), a budget below one iteration. Returns (env config, TrainConfig)
+    of a new run; None when resuming (the saved run's configs are read by the trainer)."""
+    from pathlib import Path
+
+    out = Path(args.out)
+    explicit = {k: v for k, v in vars(args).items() if k in names}
+    if args.resume:
+        if not ((out / "checkpoint.pt").exists() or (out / "config.toml").exists()):
+            raise FileNotFoundError(f"nothing to resume in {out}: no checkpoint.pt and no config.toml "
+                                    "(start a new run without --resume)")
+        env_sets, _ = split_overrides(args.overrides, train_ok=True)
+        if args.config or env_sets:
+            raise ValueError("--config/--set cannot change a resumed run's env; it continues with the env in "
+                             f"{out / 'config.toml'}")
+        return None
+    if out.exists() and not out.is_dir():
+        raise NotADirectoryError(f"--out {out} is a file; give a folder for the run")
+    if out.exists() and any(out.iterdir()):
+        held = ", ".join(sorted(p.name for p in out.iterdir())[:5])
+        raise ValueError(f"run folder {out} is not empty (holds {held}); pass --resume to continue that run, "
+                         "or choose another --out")
+    env_cfg, table = load_run_config(args, train_ok=True)  # [train] of --config, then --set train fields
+    tc = TrainConfig.from_dict({**PRESETS[args.preset], **table, **explicit})
+    if tc.steps < tc.iteration_steps:
+        raise ValueError(f"--steps {tc.steps:,} is less than one iteration: worlds x rollout_steps = {tc.worlds} x "
+                         f"{tc.rollout_steps} = {tc.iteration_steps:,} world-steps per replica; pass --steps "
+                         f"{tc.iteration_steps} or more, or lower --worlds / --rollout-steps")
+    return env_cfg, tc
 
 
 def _cmd_train(args, names: set[str]) -> int:
@@ -139,13 +187,28 @@ def _cmd_train(args, names: set[str]) -> int:
         learner = train(args.out, resume=True, resume_changes={**train_sets, **explicit},
                         env_changes=bool(args.config or env_sets), progress=args.progress)
     else:
-        env_cfg, table = load_run_config(args, train_ok=True)  # [train] of --config, then --set train fields
-        tc = TrainConfig.from_dict({**PRESETS[args.preset], **table, **explicit})
+        env_cfg, tc = _check_train(args, names)
+        if tc.steps % tc.iteration_steps:
+            print(f"--steps {tc.steps:,} is not a whole number of iterations of {tc.iteration_steps:,} world-steps "
+                  f"(worlds x rollout_steps): training {tc.iterations} iterations, "
+                  f"{tc.iterations * tc.iteration_steps:,} world-steps per replica", file=sys.stderr)
         learner = train(args.out, env_cfg, tc, progress=args.progress)
     learner.close()  # its lane processes, if any
     print(f"trained {learner.tc.seeds} replica(s) for {learner.env_steps:,} world-steps each "
           f"({learner.iteration} iterations); results in {args.out}/ (metrics.csv, checkpoint.pt, learning_curve.png)")
     return 0
+
+
+def _check_eval(args) -> None:
+    """What `eval` refuses before torch and Taichi load: a missing checkpoint, unknown --set names,
+    a bad config for the built-in policies."""
+    if args.checkpoint:
+        check_checkpoint_path(args.checkpoint)
+        if args.config:
+            load_run_config(args)  # the file exists and holds a valid config
+        check_override_names(args.overrides)
+    else:
+        load_run_config(args)
 
 
 def _cmd_eval(args) -> int:
@@ -199,8 +262,12 @@ def _cmd_eval(args) -> int:
     shown = dict(summaries)
     if "across_replicas" in payload:
         shown[f"mean of {len(summaries)} seeds (t-CI)"] = payload["across_replicas"]
-    print(f"{args.episodes} episodes each on fresh worlds (seed {seed}); mean ± 95% CI half-width")
-    print(metrics_table(shown))
+    acting = ""
+    if args.checkpoint:
+        acting = ("; deterministic actions (the policy's means; --stochastic samples)" if args.deterministic
+                  else "; sampled actions (--stochastic)")
+    print(f"{args.episodes} episodes each on fresh worlds (seed {seed}){acting}; mean ± 95% CI half-width")
+    print(metrics_table(shown, cfg))
     for pair, g in payload.get("paired", {}).items():
         print(f"return, {pair} on the same worlds: {g['diff']:+.1f} ± {g['ci95']:.1f} ({g['pct']:+.2f}% ± "
               f"{g['pct_ci95']:.2f}%, {g['n']} pairs, p = {g['p']:.2g})")

@@ -87,7 +87,7 @@ def _cmd_rollout(args) -> int:
         return 1
     summary = stats.summary()
     print(f"policy {args.policy}: {stats.episodes} episodes over {args.worlds} worlds (mean ± 95% CI half-width)")
-    print(metrics_table({args.policy: summary}))
+    print(metrics_table({args.policy: summary}, config))
     payload = {"policy": args.policy, "worlds": args.worlds, "steps": args.steps, "seed": args.seed,
                "config": config.to_dict(), "metrics": summary}
     if args.policy == "planner":
@@ -134,7 +134,7 @@ def _cmd_calibrate(args) -> int:
     for name in POLICIES:
         summaries[name] = evaluate_policy(config, name, args.worlds, config.max_steps, args.seed).summary()
     print(f"built-in policies, one episode in each of {args.worlds} worlds (mean ± 95% CI half-width)")
-    print(metrics_table(summaries))
+    print(metrics_table(summaries, config))
     ret = {n: summaries[n]["return"] for n in summaries}
     best_floor = max(ret["random"]["mean"], ret["hover"]["mean"])
     lead = ret["heuristic"]["mean"] - best_floor
