@@ -111,8 +111,7 @@ def check_checkpoint_path(path: str) -> None:
     if p.is_dir():
         p = p / "checkpoint.pt"
     if not p.exists():
-        raise FileNotFoundError(f"checkpoint not found: {p} (give a checkpoint.pt or the run folder "
-                                "`tirelay train` wrote)")
+        raise FileNotFoundError(f"checkpoint not found: {p}")  # the message of train.checkpoint's own check
 
 
 def load_config(args: argparse.Namespace):
