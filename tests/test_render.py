@@ -272,11 +272,12 @@ def test_checkpoint_policy_runs_on_its_own_config(tmp_path, monkeypatch):
         return policy, trained
 
     monkeypatch.setitem(sys.modules, "tirelay.train.checkpoint", types.SimpleNamespace(load_policy=load_policy))
-    snap = tmp_path / "c.png"
-    rc = main(["render", "--checkpoint", "run/ck.pt", "--worlds", "1", "--steps", "3", "--size", "200",
+    snap, ck = tmp_path / "c.png", tmp_path / "ck.pt"
+    ck.write_bytes(b"")  # the path is checked before torch loads; the loader above reads nothing
+    rc = main(["render", "--checkpoint", str(ck), "--worlds", "1", "--steps", "3", "--size", "200",
                "--snapshot", str(snap), "--set", "max_steps=50"])
     assert rc == 0 and snap.exists()
-    assert seen == {"path": "run/ck.pt", "n_uavs": 2}
+    assert seen == {"path": str(ck), "n_uavs": 2}
 
 
 def test_config_file_does_not_combine_with_checkpoint(capsys):
