@@ -3,7 +3,7 @@
 A Taichi kernel call re-derives everything about its arguments on every launch in Python: the
 template key, each torch tensor's contiguity, device, gradient and data pointer, a fresh launch
 context. For the step that is ~50 of the ~55 µs a one-world launch takes on the 2-core VM
-(`python docs/examples/launch_cost.py`). An env's buffers never move (`load_state_dict`
+(`python docs/benchmarks/launch_cost.py`). An env's buffers never move (`load_state_dict`
 copies into them), so `bind` does that work once: it compiles through the ordinary call path, keeps
 the compiled kernel and a launch context with the buffers' pointers, and each launch is one call
 into Taichi's runtime (3-4 µs). Same kernel, same arguments, so the results are the same bit for bit

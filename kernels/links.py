@@ -48,7 +48,7 @@ def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.templ
                 d2 = ti.max(h * h + alt_i * alt_i, 1.0)
                 item = i * M + j
                 loss = 0.0
-                if a2g:  # MODEL §13: LoS drawn per link; LoS links have no Rayleigh fading
+                if a2g:  # docs/model.md §13: LoS drawn per link; LoS links have no Rayleigh fading
                     p_los = los_probability(DEG_PER_RAD * ti.atan2(alt_i, ti.max(h, 1.0)), los_a, los_b)
                     p_los_sum += p_los
                     z = normal(draw_bits(key, R.S_SHADOW_AG, item))
@@ -106,7 +106,7 @@ def air_air_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.template
                 dx = ti.cast(fs[o_pos + 2 * i], ti.f64) - fs[o_pos + 2 * j]
                 dy = ti.cast(fs[o_pos + 2 * i + 1], ti.f64) - fs[o_pos + 2 * j + 1]
                 h = ti.sqrt(dx * dx + dy * dy) * area
-                if alt_ctl:  # 3-D distance (MODEL §13)
+                if alt_ctl:  # 3-D distance (docs/model.md §13)
                     dz = ti.cast(fs[o_alt + i], ti.f64) - fs[o_alt + j]
                     h = ti.sqrt(h * h + dz * dz)
                 d = ti.max(h, 1.0)

@@ -1,4 +1,4 @@
-"""The communication model as Taichi functions (MODEL §5); twins in `tirelay/reference_parts.py`."""
+"""The communication model as Taichi functions (docs/model.md §5); twins in `tirelay/reference_parts.py`."""
 
 from tirelay.kernels.rng import draw_bits, exp1, normal
 from tirelay.kernels.runtime import ti
@@ -43,5 +43,5 @@ def fspl_db(d2_m2, fspl_const_db) -> ti.f64:
 
 @ti.func
 def los_probability(theta_deg, a, b) -> ti.f64:
-    """Al-Hourani's P_LoS = 1 / (1 + a exp(-b (theta - a))), theta the elevation in degrees (MODEL §13)."""
+    """Al-Hourani's P_LoS = 1 / (1 + a exp(-b (theta - a))), theta the elevation in degrees (docs/model.md §13)."""
     return 1.0 / (1.0 + a * ti.exp(-b * (theta_deg - a)))

@@ -202,7 +202,7 @@ def move_uavs(w, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: t
             o_alt = ip[O["uav_alt"]] + wi
             h_old = fs[o_alt]
             h_new = h_old
-            if alt_ctl:  # the climb goes with the move (MODEL §13)
+            if alt_ctl:  # the climb goes with the move (docs/model.md §13)
                 az = ti.min(ti.max(ti.cast(fs[oa + 3], ti.f64), -1.0), 1.0)
                 h_new = f32(ti.min(ti.max(h_old + climb * az, alt_lo), alt_hi))
             if mode == MODE_BLOCK and nfz_inside(fs, ip, w, n_zones, qx, qy) == 1:

@@ -1,4 +1,4 @@
-"""MODEL §13 as a specification: the air-to-ground LoS channel and altitude as an action.
+"""docs/model.md §13 as a specification: the air-to-ground LoS channel and altitude as an action.
 
 The NumPy reference is the model; the kernels are held to it in test_kernels_match_reference.
 """
@@ -20,7 +20,7 @@ from tirelay.reference import ReferenceEnv
 from tirelay.reference_parts import fspl_db, link_prob
 from tirelay.spec import obs_segments, state_segments
 
-# Al-Hourani, Kandeepan and Lardner (2014) as MODEL §13 tabulates it: a, b, eta_LoS, eta_NLoS.
+# Al-Hourani, Kandeepan and Lardner (2014) as docs/model.md §13 tabulates it: a, b, eta_LoS, eta_NLoS.
 PAPER = {"suburban": (4.88, 0.43, 0.1, 21.0), "urban": (9.61, 0.16, 1.0, 20.0),
          "dense_urban": (12.08, 0.11, 1.6, 23.0), "highrise": (27.23, 0.08, 2.3, 34.0)}
 

@@ -1,4 +1,4 @@
-"""Altitude control (altitude_mode="action", MODEL §13) beyond the env: every learner takes the 4-D
+"""Altitude control (altitude_mode="action", docs/model.md §13) beyond the env: every learner takes the 4-D
 action box from the config and drives a_z, its checkpoint evaluates with (W, N, 4) actions, the rich
 features and set encoder read the altitude segments, and the Gymnasium, PettingZoo and TorchRL
 interfaces pass their own checkers with the wider action."""

@@ -54,7 +54,7 @@ def test_parallel_env_passes_pettingzoo_api_and_seed_tests(cfg):
 
 def test_aec_version_passes_pettingzoo_api_test():
     with warnings_as_errors():
-        warnings.filterwarnings("ignore", message="Observation numpy array is all zeros")  # a dead UAV's (MODEL)
+        warnings.filterwarnings("ignore", message="Observation numpy array is all zeros")  # dead UAVs (docs/model.md §9)
         api_test(aec_env(DRAINING, seed=1), num_cycles=1000)
 
 

@@ -96,7 +96,7 @@ def test_batteries_running_out_mid_episode_match():
                                                    ("dense_urban", "destroy"), ("highrise", "penalty")])
 @pytest.mark.parametrize("altitude_mode", ["fixed", "action"])
 def test_each_a2g_preset_and_altitude_mode_matches_for_whole_episodes(environment, nfz_mode, altitude_mode):
-    # MODEL §13; big zones so block and destroy act, a low ceiling so climbs hit the bounds
+    # docs/model.md §13; big zones so block and destroy act, a low ceiling so climbs hit the bounds
     cfg = RelayConfig(channel="a2g", environment=environment, altitude_mode=altitude_mode, nfz_mode=nfz_mode,
                       n_nfz=6, nfz_r_min=0.08, nfz_r_max=0.2, alt_max_m=260.0, max_steps=25)
     assert lockstep(cfg, worlds=5, steps=55, seed=21) >= 10

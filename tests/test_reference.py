@@ -1,4 +1,4 @@
-"""The NumPy reference as a specification: one behaviour per test (MODEL.md, docs/model-notes.md)."""
+"""The NumPy reference as a specification: one behaviour per test (docs/model.md, docs/model-notes.md)."""
 
 from __future__ import annotations
 

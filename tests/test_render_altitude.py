@@ -1,4 +1,4 @@
-"""Altitude and line of sight in pictures (MODEL §13): the Recorder reads both, the
+"""Altitude and line of sight in pictures (docs/model.md §13): the Recorder reads both, the
 Renderer grows a UAV's dart with its altitude and draws LoS UAV-GP links solid, NLoS
 ones dashed; older recordings without these keys still render as before."""
 

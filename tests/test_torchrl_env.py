@@ -1,10 +1,8 @@
 """tirelay.torchrl: TorchRL's spec checker passes, a rollout is the batched env step for step
-(through autoresets and TorchRL's partial resets), and TorchRL's MAPPO loss trains on it."""
+(through autoresets and TorchRL's partial resets); tests/test_examples.py trains TorchRL's MAPPO
+loss on it (docs/examples/torchrl_mappo.py)."""
 
 from __future__ import annotations
-
-import importlib.util
-from pathlib import Path
 
 import pytest
 import torch
@@ -86,19 +84,3 @@ def test_without_copies_the_outputs_are_the_envs_own_tensors():
     assert td["agents", "observation"].data_ptr() == env._sim.obs.data_ptr()
     copied = RelayTorchRLEnv(CFG, num_worlds=W, seed=0).reset()
     assert copied["agents", "observation"].data_ptr() != env._sim.obs.data_ptr()
-
-
-def test_the_documented_torchrl_mappo_example_trains():
-    path = Path(__file__).resolve().parents[1] / "docs" / "examples" / "torchrl_mappo.py"
-    spec = importlib.util.spec_from_file_location("torchrl_mappo", path)
-    example = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(example)
-    out = example.train("tirelay", iterations=3, worlds=16, steps=8, epochs=2, minibatches=2, max_steps=12,
-                        log=lambda *_: None)
-    assert [h["frames"] for h in out["history"]] == [128, 256, 384]
-    assert all(torch.isfinite(torch.tensor(h["loss"])) for h in out["history"])
-    policy, _ = out["modules"]
-    torch.manual_seed(0)
-    fresh, _ = example.build(example.make_env("tirelay", 16, 0, 12))  # the same initial weights
-    moved = [not torch.equal(a, b) for a, b in zip(policy.parameters(), fresh.parameters(), strict=True)]
-    assert any(moved)  # the loss trained the actor

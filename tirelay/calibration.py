@@ -61,7 +61,7 @@ def link_curve(config: RelayConfig, powers_dbm, distances_m, air_to_air=False, s
 
 
 def los_curve(config: RelayConfig, elevations_deg) -> dict[str, list[float]]:
-    """P_LoS at each elevation (degrees) for every environment preset (MODEL §13)."""
+    """P_LoS at each elevation (degrees) for every environment preset (docs/model.md §13)."""
     from tirelay.config import A2G_PRESETS
     from tirelay.reference_parts import los_probability
 

@@ -1,4 +1,4 @@
-"""RelayConfig: every parameter of the relay world (MODEL.md), typed, documented, validated.
+"""RelayConfig: every parameter of the relay world (docs/model.md), typed, documented, validated.
 
 One source of truth for defaults: the kernels, the NumPy reference and the learners all
 read them from here.
@@ -86,7 +86,7 @@ NFZ_MODES = ("penalty", "block", "destroy")
 CHANNELS = ("fspl", "a2g")
 ALTITUDE_MODES = ("fixed", "action")
 
-# Al-Hourani et al. 2014 air-to-ground presets (MODEL §13): a, b, eta_LoS dB, eta_NLoS dB,
+# Al-Hourani et al. 2014 air-to-ground presets (docs/model.md §13): a, b, eta_LoS dB, eta_NLoS dB,
 # and our sigma_LoS, sigma_NLoS dB. A field left at None takes its value from `environment`.
 A2G_FIELDS = ("los_a", "los_b", "eta_los_db", "eta_nlos_db", "sigma_los_db", "sigma_nlos_db")
 A2G_PRESETS = {
@@ -99,9 +99,9 @@ A2G_PRESETS = {
 
 @dataclass(frozen=True)
 class RelayConfig:
-    """The relay world. Positions are in map units (the unit square); see MODEL.md."""
+    """The relay world. Positions are in map units (the unit square); see docs/model.md."""
 
-    # --- sizes (MODEL §1) ---
+    # --- sizes (docs/model.md §1) ---
     n_uavs: int = 3
     """N, UAV agents per world (1..16)."""
     n_ground: int = 5
@@ -121,7 +121,7 @@ class RelayConfig:
     dt_s: float = 20.0
     """Seconds per step (informational: speeds are given per step)."""
 
-    # --- actions (MODEL §2) ---
+    # --- actions (docs/model.md §2) ---
     move_max: float = 0.1
     """Bound of a_x, a_y: actions lie in [-move_max, move_max]."""
     power_min_dbm: float = 0.0
@@ -133,7 +133,7 @@ class RelayConfig:
     check_actions: bool = True
     """Raise on non-finite actions (costs one reduction per step)."""
 
-    # --- no-fly zones (MODEL §3) ---
+    # --- no-fly zones (docs/model.md §3) ---
     nfz_r_min: float = 0.05
     """Smallest NFZ radius (map units)."""
     nfz_r_max: float = 0.12
@@ -141,15 +141,15 @@ class RelayConfig:
     spawn_tries: int = 16
     """Candidates per UAV when spawning outside every NFZ; the first is used if all fall inside."""
 
-    # --- ground platforms (MODEL §4) ---
+    # --- ground platforms (docs/model.md §4) ---
     gp_max_speed: float = 0.005
     """GP speed is uniform in [0, gp_max_speed] map units per step."""
     gp_turn_prob: float = 0.05
     """Per-step probability that a GP draws a new heading."""
 
-    # --- communication (MODEL §5) ---
+    # --- communication (docs/model.md §5) ---
     freq_ghz: float = 2.4
-    """Carrier frequency of the free-space path loss (MODEL §5)."""
+    """Carrier frequency of the free-space path loss (docs/model.md §5)."""
     sigma_ag_db: float = 6.0
     """Log-normal shadowing std, air-ground links."""
     sigma_aa_db: float = 3.0
@@ -163,9 +163,9 @@ class RelayConfig:
     link_threshold: float = 0.5
     """A link is established when its probability is at least this."""
 
-    # --- the air-to-ground channel and altitude (MODEL §13) ---
+    # --- the air-to-ground channel and altitude (docs/model.md §13) ---
     channel: str = "fspl"
-    """'fspl': free-space loss for every link (MODEL §5); 'a2g': Al-Hourani's elevation-dependent LoS/NLoS air-ground links."""
+    """'fspl': free-space loss for every link (docs/model.md §5); 'a2g': Al-Hourani's LoS/NLoS air-ground links by elevation."""
     environment: str = "urban"
     """The a2g preset that fills los_a .. sigma_nlos_db left unset: suburban, urban, dense_urban or highrise."""
     los_a: float | None = None
@@ -191,7 +191,7 @@ class RelayConfig:
     k_climb_mah_per_m: float = 0.02
     """Energy per metre climbed (descending costs nothing beyond hover)."""
 
-    # --- energy (MODEL §6) ---
+    # --- energy (docs/model.md §6) ---
     battery_mah: float = 4000.0
     """E_cap, battery capacity."""
     e_hover_mah: float = 4.0
@@ -201,9 +201,9 @@ class RelayConfig:
     k_comm_mah_per_w: float = 1.0
     """Energy per watt of transmit power per step."""
 
-    # --- reward (MODEL §7) ---
+    # --- reward (docs/model.md §7) ---
     d_safe_ag_m: float = 100.0
-    """R_dist is 1 when the mean GP-to-nearest-UAV distance is at most this (MODEL §7)."""
+    """R_dist is 1 when the mean GP-to-nearest-UAV distance is at most this (docs/model.md §7)."""
     d_max_ag_m: float = 3000.0
     """R_dist is 0 when that mean distance is at least this."""
     explore_cells: int = 20
@@ -229,7 +229,7 @@ class RelayConfig:
     w_uav: float = 0.5
     """Weight of R_uav (UAV pairs spaced to keep a link)."""
 
-    # --- observations (MODEL §9) ---
+    # --- observations (docs/model.md §9) ---
     obs_nfz: int = 4
     """Nearest NFZs in each UAV's observation (0..8)."""
 
@@ -355,7 +355,7 @@ class RelayConfig:
         need(0.0 <= self.gp_turn_prob <= 1.0, f"gp_turn_prob must be in [0, 1], got {self.gp_turn_prob}")
         need(0.0 < self.link_threshold < 1.0, f"link_threshold must be in (0, 1), got {self.link_threshold}")
 
-        # MODEL §13
+        # docs/model.md §13
         need(self.channel in CHANNELS, f"channel must be one of {CHANNELS}, got {self.channel!r}")
         need(self.environment in A2G_PRESETS,
              f"environment must be one of {tuple(A2G_PRESETS)}, got {self.environment!r}")

@@ -55,7 +55,7 @@ class HeuristicPolicy:
     - Power: the link budget for the hardest served GP link (or nearest UAV neighbour)
       plus a fading margin, so nearby clusters cost little energy; capped at what the
       battery can sustain until the episode's end. With channel="a2g" a link's budget is
-      its mean loss: free space plus the LoS-weighted excess loss (MODEL §13).
+      its mean loss: free space plus the LoS-weighted excess loss (docs/model.md §13).
     - Altitude (altitude_mode="action"): of `alt_levels` altitudes in [alt_min, alt_max],
       the one whose hardest served link has the smallest mean loss, at full climb rate.
     """

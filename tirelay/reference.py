@@ -1,4 +1,4 @@
-"""ReferenceEnv: the relay world (MODEL.md) in plain NumPy, the model in code.
+"""ReferenceEnv: the relay world (docs/model.md) in plain NumPy, the model in code.
 
 Slow but readable: a Python loop over worlds, NumPy over links within a world. The Taichi
 `RelayEnv` is tested against it value by value, so both follow docs/model-notes.md line by

@@ -78,7 +78,7 @@ def elevation_deg(h_m: np.ndarray, alt_m: np.ndarray) -> np.ndarray:
 
 
 def los_probability(theta_deg: np.ndarray, a: float, b: float) -> np.ndarray:
-    """Al-Hourani's P_LoS = 1 / (1 + a exp(-b (theta - a))), theta in degrees (MODEL §13)."""
+    """Al-Hourani's P_LoS = 1 / (1 + a exp(-b (theta - a))), theta in degrees (docs/model.md §13)."""
     return 1.0 / (1.0 + a * np.exp(-b * (theta_deg - a)))
 
 

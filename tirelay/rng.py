@@ -1,6 +1,6 @@
 """Counter-based random numbers, NumPy twin of `kernels/rng.py` (same bits for the same key).
 
-Every draw is a pure function of (seed, world, episode, step, stream, item) — MODEL.md §10 —
+Every draw is a pure function of (seed, world, episode, step, stream, item) — docs/model.md §10 —
 so a world's trajectory does not depend on the batch size, thread count or backend.
 
     key  = world_key(seed, world, episode, step)        # uint32, once per world-step
@@ -37,7 +37,7 @@ S_SHADOW_AG = 13
 S_FADE_AG = 15
 S_SHADOW_AA = 16
 S_FADE_AA = 18
-S_LOS_AG = 19  # channel="a2g": the LoS/NLoS draw of air-ground link i -> j, item i * M + j (MODEL §13)
+S_LOS_AG = 19  # channel="a2g": the LoS/NLoS draw of air-ground link i -> j, item i * M + j (docs/model.md §13)
 
 # Wichura's AS241 (PPND16) inverse normal CDF, relative error ~1e-16: a rational function
 # in the centre (85% of draws, no transcendental) and sqrt(-log) in the tails. Cheaper

@@ -20,7 +20,7 @@ from functools import lru_cache
 from tirelay.config import RelayConfig
 from tirelay.types import TERM_NAMES
 
-# Free-space path loss (MODEL §5): FSPL_dB = 20 log10(d_km) + 20 log10(f_GHz) + FSPL_KM_GHZ_DB.
+# Free-space path loss (docs/model.md §5): FSPL_dB = 20 log10(d_km) + 20 log10(f_GHz) + FSPL_KM_GHZ_DB.
 FSPL_KM_GHZ_DB = 92.45
 
 # Episode accumulators per world, in slot order: the return, the unweighted terms

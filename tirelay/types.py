@@ -13,7 +13,7 @@ POLICIES = ("random", "hover", "heuristic")
 # futures on branched worlds at every step and costs thousands of world-steps a step.
 ALL_POLICIES = (*POLICIES, "planner")
 
-# The seven reward terms, unweighted, in the order used everywhere (MODEL §7).
+# The seven reward terms, unweighted, in the order used everywhere (docs/model.md §7).
 TERM_NAMES = ("r_dist", "r_comm", "r_explore", "p_energy", "p_nfz", "p_hover", "r_uav")
 
 # info keys and what they hold (W worlds, N UAVs, M GPs).

@@ -117,7 +117,7 @@ def _cmd_calibrate(args) -> int:
     if a2g:
         elevations, altitudes = list(ELEVATIONS_DEG), list(ALTITUDES_M)
         los = los_curve(config, elevations)
-        print("line-of-sight probability P_LoS by elevation angle, each environment preset (MODEL §13)")
+        print("line-of-sight probability P_LoS by elevation angle, each environment preset (docs/model.md §13)")
         print(format_table(["environment \\ elevation"] + [f"{e} deg" for e in elevations],
                            [[name + (" (this config)" if name == config.environment else "")]
                             + [f"{v:.2f}" for v in row] for name, row in los.items()]))

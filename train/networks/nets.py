@@ -55,7 +55,7 @@ HIDDEN_ACTIVATIONS = ("tanh", "tanh_torch", "relu")  # TrainConfig.net_activatio
 
 def activate_(x: torch.Tensor, act: str) -> torch.Tensor:
     """A hidden activation in place: 'relu'; 'tanh' as 2 σ(2x) - 1, within 2e-7 of tanh (on some CPUs torch's
-    sigmoid costs a quarter of its tanh: `python docs/examples/tanh_speed.py`); 'tanh_torch' as torch.tanh.
+    sigmoid costs a quarter of its tanh: `python docs/benchmarks/tanh_speed.py`); 'tanh_torch' as torch.tanh.
     The derivative of both tanhs is taken as 1 - y² of the output y (`_tanh_backward`)."""
     if act == "relu":
         return torch.relu_(x)
@@ -89,7 +89,7 @@ class _PopMLPGrad(torch.autograd.Function):
     and relu, the sigmoid tanh's derivative as tanh's (so the same bits as autograd through those layers,
     tests/test_train_nets.py), but each activation's backward in place
     on the incoming gradient, and a thin layer's weight gradient as (gᵀ h)ᵀ, which MKL computes
-    several times faster than hᵀ g with the same sums (`python docs/examples/mlp_backward.py`)."""
+    several times faster than hᵀ g with the same sums (`python docs/benchmarks/mlp_backward.py`)."""
 
     @staticmethod
     def forward(ctx, x, first_bias, act, n, *params):

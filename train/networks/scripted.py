@@ -7,7 +7,7 @@ every op, and two lanes' threads then wait on each other at every small op (docs
 which MAPPO's update lanes enter on each of their threads; everywhere else (one lane, rollouts,
 evaluation, the off-policy learners' updates on intra-op threads) a thread has the interpreter to
 itself and TorchScript's per-op cost, no lower than eager's, buys nothing (there it was no faster or
-slower: `python docs/examples/torchscript_ab.py`), so they run as Python.
+slower: `python docs/benchmarks/torchscript_ab.py`), so they run as Python.
 The interpreter runs unoptimised (no autodiff subgraphs, no fusion: the graph executor's
 `optimize` flag is off around each call, and it is thread-local), so every op is the eager op
 and records its usual autograd node: forward and backward are bit for bit the eager ones.

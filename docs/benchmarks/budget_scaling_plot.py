@@ -3,7 +3,7 @@ training budget, from the scaling sweep's result files (docs/results/scaling-ful
 the heuristic, hover and random policies evaluated here on the same 1000 fresh worlds (the
 sweep's evaluation seed) and drawn as lines.
 
-    python docs/examples/budget_scaling_plot.py     # writes docs/results/scaling-full.png
+    python docs/benchmarks/budget_scaling_plot.py     # writes docs/results/scaling-full.png
 """
 import json
 from collections import defaultdict

@@ -2,10 +2,10 @@
 ratios (docs/training.md, issue 14's end-to-end figures). Each round runs every setting once under
 each checkout, old first; the machine's speed drifts, so only a round's own ratio compares:
 
-    python docs/examples/speed_rounds.py /path/to/2d57933-checkout 4 results.csv      # ~15 minutes
-    python docs/examples/speed_rounds.py /path/to/2d57933-checkout 4 more.csv mappo mixgreedy masac maddpg
-    python docs/examples/speed_rounds.py --table results.csv more.csv                # the table again
-    python docs/examples/speed_rounds.py --old-threads 2 /path/to/newer-checkout 4 ab.csv mappo masac
+    python docs/benchmarks/speed_rounds.py /path/to/2d57933-checkout 4 results.csv      # ~15 minutes
+    python docs/benchmarks/speed_rounds.py /path/to/2d57933-checkout 4 more.csv mappo mixgreedy masac maddpg
+    python docs/benchmarks/speed_rounds.py --table results.csv more.csv                # the table again
+    python docs/benchmarks/speed_rounds.py --old-threads 2 /path/to/newer-checkout 4 ab.csv mappo masac
 
 The old checkout runs on one torch thread (2d57933's default; `--old-threads 2` for a checkout that
 has the lanes too), this one on two: update lanes for MAPPO and Mix-Greedy MAPPO, intra-op threads

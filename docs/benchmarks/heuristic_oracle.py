@@ -6,7 +6,7 @@ the best variant's return in hindsight. Draws are keyed by world, episode and st
 policy, so every variant meets the same fading and GP motion: the per-world maximum is the
 return of an oracle that knows in advance which variant suits each world.
 
-    python docs/examples/heuristic_oracle.py
+    python docs/benchmarks/heuristic_oracle.py
 """
 
 from __future__ import annotations

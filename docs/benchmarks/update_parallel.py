@@ -7,7 +7,7 @@ default recipe after a real rollout (1 seed, 3 independent actors, 4096 world-st
    the gradients accumulated (chunks that stay in the 2 MB L2 cache), and as two lanes, each
    thread taking half the chunks into its own gradients, summed after.
 
-    python docs/examples/update_parallel.py
+    python docs/benchmarks/update_parallel.py
 """
 import time
 from concurrent.futures import ThreadPoolExecutor

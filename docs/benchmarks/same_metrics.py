@@ -1,9 +1,9 @@
 """Does a change leave training bit for bit as it was? Train the four learners briefly under each
 checkout, then compare their metrics.csv column for column (all but the timing columns):
 
-    python docs/examples/same_metrics.py train /tmp/new                            # this checkout
-    PYTHONPATH=/path/to/old-checkout python docs/examples/same_metrics.py train /tmp/old   # from /tmp
-    python docs/examples/same_metrics.py compare /tmp/old /tmp/new
+    python docs/benchmarks/same_metrics.py train /tmp/new                            # this checkout
+    PYTHONPATH=/path/to/old-checkout python docs/benchmarks/same_metrics.py train /tmp/old   # from /tmp
+    python docs/benchmarks/same_metrics.py compare /tmp/old /tmp/new
 
 Short runs (2 seeds; 40k world-steps for MAPPO and Mix-Greedy MAPPO, 12k for MASAC and MADDPG) end
 before any episode does (200 steps per episode, 256 worlds); `--long` adds Mix-Greedy MAPPO at 120k

@@ -3,8 +3,8 @@
 A single step's time varies 2-3x on a shared VM; the fast percentiles are the stable figure
 for comparing two commits side by side (run it under each commit's checkout, interleaved):
 
-    python docs/examples/step_time.py 4096              # default config, 4096 worlds
-    python docs/examples/step_time.py 1 channel=a2g     # one world, with --set style overrides
+    python docs/benchmarks/step_time.py 4096              # default config, 4096 worlds
+    python docs/benchmarks/step_time.py 1 channel=a2g     # one world, with --set style overrides
 """
 import sys, time, torch
 from tirelay import RelayConfig

@@ -2,8 +2,8 @@
 the same rollout and parameters each time, each variant alternating with plain fp32 in one process
 (medians of 5).
 
-    python docs/examples/update_levers.py            # bf16 matmuls, foreach and fused Adam
-    python docs/examples/update_levers.py --compile  # also torch.compile of the loss (~1 min to compile)
+    python docs/benchmarks/update_levers.py            # bf16 matmuls, foreach and fused Adam
+    python docs/benchmarks/update_levers.py --compile  # also torch.compile of the loss (~1 min to compile)
 """
 import copy
 import sys

@@ -2,7 +2,7 @@
 runs one long kernel; it counts at its usual pace only if the launch lets it run (docs/training.md,
 "Lanes in processes": why lanes on threads wait while one of them steps the simulator).
 
-    python docs/examples/taichi_gil.py
+    python docs/benchmarks/taichi_gil.py
 """
 import threading
 import time

@@ -4,9 +4,9 @@ default) and one with "rows", their updates alternated in one sitting (each afte
 a 10 ms pause, so that neither's lanes are still busy when the other's start); medians over the
 updates after the first two rounds. Extra `field=value` arguments change the recipe:
 
-    python docs/examples/member_lanes.py
-    python docs/examples/member_lanes.py worlds=1024 rollout_steps=64 minibatches=4
-    python docs/examples/member_lanes.py algo=mixgreedy
+    python docs/benchmarks/member_lanes.py
+    python docs/benchmarks/member_lanes.py worlds=1024 rollout_steps=64 minibatches=4
+    python docs/benchmarks/member_lanes.py algo=mixgreedy
 """
 import statistics
 import sys

@@ -1,8 +1,8 @@
 """Where one PPO update of the default recipe spends its time, and what the levers left would buy
 (docs/training.md, "Where the update's time goes"). After a real rollout, on one torch thread:
 
-    python docs/examples/update_costs.py            # run from a checkout; ~1 minute
-    python docs/examples/update_costs.py part & python docs/examples/update_costs.py part; wait
+    python docs/benchmarks/update_costs.py            # run from a checkout; ~1 minute
+    python docs/benchmarks/update_costs.py part & python docs/benchmarks/update_costs.py part; wait
                                                     # one lane's part in each of two processes at once
 
 prints one lane's part (half a minibatch) alone, its count of torch calls from Python, two parts at

@@ -5,9 +5,9 @@ process on one torch thread; then the weight gradient of a thin layer both ways 
 with `masac` or `maddpg`, whole iterations of that learner alternated instead. Run it twice: the
 machine's speed drifts.
 
-    python docs/examples/mlp_backward.py
-    python docs/examples/mlp_backward.py --profile
-    python docs/examples/mlp_backward.py masac
+    python docs/benchmarks/mlp_backward.py
+    python docs/benchmarks/mlp_backward.py --profile
+    python docs/benchmarks/mlp_backward.py masac
 """
 import statistics
 import sys
@@ -15,7 +15,7 @@ import time
 
 import torch
 
-from ab_setup import batch_after_rollout  # beside this script (docs/examples)
+from ab_setup import batch_after_rollout  # beside this script (docs/benchmarks)
 from tirelay import RelayConfig
 from tirelay.train.allocator import keep_freed_memory
 from tirelay.train.config import TrainConfig

@@ -1,7 +1,7 @@
 """Where a one-world step's time goes at launch (README, Performance; kernels/launch.py):
 Taichi's ordinary kernel call against the bound launch, and the action check in torch and numpy.
 
-    python docs/examples/launch_cost.py
+    python docs/benchmarks/launch_cost.py
 """
 import time
 

@@ -5,9 +5,9 @@ side, iteration for iteration, one with FlatAdam and one with torch.optim.Adam (
 checks it), so both do the same work, and they see the same machine moment by moment
 (docs/training.md, "Less Python around the arithmetic"):
 
-    python docs/examples/optim_ab.py mappo 2                       # algo, threads (2 = update lanes)
-    python docs/examples/optim_ab.py mixgreedy 2 worlds=1024 rollout_steps=64 epochs=5 minibatches=4
-    python docs/examples/optim_ab.py masac 2                       # two intra-op threads
+    python docs/benchmarks/optim_ab.py mappo 2                       # algo, threads (2 = update lanes)
+    python docs/benchmarks/optim_ab.py mixgreedy 2 worlds=1024 rollout_steps=64 epochs=5 minibatches=4
+    python docs/benchmarks/optim_ab.py masac 2                       # two intra-op threads
 
 prints the median time of 40 iterations (and of their updates, for MAPPO) each way, their ratio
 (torch / flat: above 1 means FlatAdam is faster), whether the two learners' parameters are still
@@ -23,7 +23,7 @@ from tirelay import RelayConfig
 from tirelay.train.algos import make_learner
 from tirelay.train.networks.nets import clip_grad_norm_per_member
 
-from ab_setup import ab_config  # beside this script (docs/examples)
+from ab_setup import ab_config  # beside this script (docs/benchmarks)
 
 
 class TorchAdam(torch.optim.Adam):

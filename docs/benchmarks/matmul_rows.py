@@ -3,7 +3,7 @@ layer shape (in -> out) of the population MLPs, rows 0..m-1 of a batched `torch.
 against the same op on those m rows alone; prints the (M, m) where any bit differs (docs/training.md,
 "Lanes in processes": why lane processes need LANE_MIN_WORLDS worlds each).
 
-    python docs/examples/matmul_rows.py
+    python docs/benchmarks/matmul_rows.py
 """
 import torch
 

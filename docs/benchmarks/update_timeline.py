@@ -5,8 +5,8 @@ parts), then the per-member clip of both groups, the Adam step and publishing th
 update's once-per-iteration training batch. Medians over 12 updates of the default recipe (or of
 `field=value` changes), timed by wrapping the learner's own methods:
 
-    python docs/examples/update_timeline.py
-    python docs/examples/update_timeline.py worlds=1024 rollout_steps=64 minibatches=4
+    python docs/benchmarks/update_timeline.py
+    python docs/benchmarks/update_timeline.py worlds=1024 rollout_steps=64 minibatches=4
 """
 import statistics
 import sys

@@ -4,7 +4,7 @@ tanh MLPs, one torch thread. BenchMARL needs its own environment (it asks for to
 and torchrl 0.11; docs/torchrl.md):
 
     python -m venv /tmp/bm && /tmp/bm/bin/pip install torch==2.14.1 && /tmp/bm/bin/pip install benchmarl vmas
-    /tmp/bm/bin/python docs/examples/benchmarl_vmas.py navigation   # or balance
+    /tmp/bm/bin/python docs/benchmarks/benchmarl_vmas.py navigation   # or balance
 """
 
 import sys

@@ -3,9 +3,9 @@ checkout with MAPPO's two update lanes on threads and in processes (docs/trainin
 processes"). Each round runs every setting once in each configuration, each in a fresh process;
 the machine's speed drifts, so only a round's own ratios compare:
 
-    python docs/examples/lanes_rounds.py /path/to/2d57933-checkout 6 results.csv            # ~15 minutes
-    python docs/examples/lanes_rounds.py /path/to/2d57933-checkout 4 more.csv mappo-1024 mixgreedy
-    python docs/examples/lanes_rounds.py --table results.csv more.csv                       # the table again
+    python docs/benchmarks/lanes_rounds.py /path/to/2d57933-checkout 6 results.csv            # ~15 minutes
+    python docs/benchmarks/lanes_rounds.py /path/to/2d57933-checkout 4 more.csv mappo-1024 mixgreedy
+    python docs/benchmarks/lanes_rounds.py --table results.csv more.csv                       # the table again
 
 Settings as in speed_rounds.py: mappo, mixgreedy (defaults), mappo-1024, mixgreedy-1024 (1024
 worlds x 64 steps x 5 epochs x 4 minibatches). Run it from a directory outside both checkouts
@@ -13,7 +13,7 @@ worlds x 64 steps x 5 epochs x 4 minibatches). Run it from a directory outside b
 """
 import statistics
 
-from speed_rounds import SETTINGS as ALL_SETTINGS, read_rounds, rounds_main  # beside this script (docs/examples)
+from speed_rounds import SETTINGS as ALL_SETTINGS, read_rounds, rounds_main  # beside this script (docs/benchmarks)
 
 SETTINGS = {k: v for k, v in ALL_SETTINGS.items() if k.startswith(("mappo", "mixgreedy"))}
 # configuration: (old checkout?, threads, extra train fields)

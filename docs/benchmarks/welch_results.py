@@ -2,7 +2,7 @@
 the threads against the one-thread torch.tanh runs): each run's per-seed mean evaluated returns, their
 means, and Welch's t-test from `tirelay.train.experiments.stats.compare`.
 
-    python docs/examples/welch_results.py docs/results/fast-full docs/results/scaling-full --steps 3000000
+    python docs/benchmarks/welch_results.py docs/results/fast-full docs/results/scaling-full --steps 3000000
 
 A run of the first folder is paired with the run of the second that has the same algo (and, with
 `--steps`, that many steps in its parameters, for sweeps with a steps grid).

@@ -2,13 +2,13 @@
 losses, backward) of the default recipe on one torch thread, after a real rollout, at 256 to 4,096
 rows per member (docs/training.md, "Lanes in processes"). Run it twice: the machine's speed drifts.
 
-    python docs/examples/part_rows.py
+    python docs/benchmarks/part_rows.py
 """
 import time
 
 import torch
 
-from ab_setup import batch_after_rollout  # beside this script (docs/examples)
+from ab_setup import batch_after_rollout  # beside this script (docs/benchmarks)
 from tirelay.train.config import TrainConfig
 
 torch.set_num_threads(1)

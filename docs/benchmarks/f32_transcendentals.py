@@ -1,7 +1,7 @@
 """What float32 would buy the step's arithmetic: a Taichi loop of log, exp, cos and sqrt over 2^20
 values in float64 (the kernels' precision) and in float32 (README, Performance).
 
-    python docs/examples/f32_transcendentals.py
+    python docs/benchmarks/f32_transcendentals.py
 """
 import time
 

@@ -2,10 +2,10 @@
 commit 2d57933's checkout has too, so both commits take the same train fields (its `bench train`
 CLI sets env fields only). Run it under each checkout, interleaved (docs/training.md):
 
-    python docs/examples/train_speed.py mappo 1                  # algo, threads (2 = update lanes)
-    python docs/examples/train_speed.py mixgreedy 2 worlds=1024 rollout_steps=64 epochs=5 minibatches=4
-    python docs/examples/train_speed.py mappo 2 lanes_in=threads   # the lanes on threads, not processes
-    PYTHONPATH=/path/to/2d57933-checkout python docs/examples/train_speed.py mappo 1   # from outside a checkout
+    python docs/benchmarks/train_speed.py mappo 1                  # algo, threads (2 = update lanes)
+    python docs/benchmarks/train_speed.py mixgreedy 2 worlds=1024 rollout_steps=64 epochs=5 minibatches=4
+    python docs/benchmarks/train_speed.py mappo 2 lanes_in=threads   # the lanes on threads, not processes
+    PYTHONPATH=/path/to/2d57933-checkout python docs/benchmarks/train_speed.py mappo 1   # from outside a checkout
 """
 import sys
 

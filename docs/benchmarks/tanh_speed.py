@@ -6,10 +6,10 @@ alternated in one process (one thread, medians of 10; `--threads 2`: two, as `ti
 runs them, update lanes in processes for the two MAPPOs); with `--profile` too, torch's profiler's top
 ops over 3 iterations with torch.tanh and tanh's share of them. The machine's speed drifts: run it twice.
 
-    python docs/examples/tanh_speed.py
-    python docs/examples/tanh_speed.py mappo          # or mixgreedy, masac, maddpg
-    python docs/examples/tanh_speed.py masac --threads 2
-    python docs/examples/tanh_speed.py masac --profile
+    python docs/benchmarks/tanh_speed.py
+    python docs/benchmarks/tanh_speed.py mappo          # or mixgreedy, masac, maddpg
+    python docs/benchmarks/tanh_speed.py masac --threads 2
+    python docs/benchmarks/tanh_speed.py masac --profile
 """
 import platform
 import statistics

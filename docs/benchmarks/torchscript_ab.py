@@ -4,9 +4,9 @@ functions as plain Python (`python_only()`, what TIRELAY_TORCHSCRIPT=0 runs: the
 bits), so both see the same machine moment by moment (docs/training.md, "One call per chunk of
 work"):
 
-    python docs/examples/torchscript_ab.py mappo 2                 # algo, threads (2 = update lanes)
-    python docs/examples/torchscript_ab.py mixgreedy 2 worlds=1024 rollout_steps=64 epochs=5 minibatches=4
-    python docs/examples/torchscript_ab.py maddpg 2                # what-if: TorchScript forced on
+    python docs/benchmarks/torchscript_ab.py mappo 2                 # algo, threads (2 = update lanes)
+    python docs/benchmarks/torchscript_ab.py mixgreedy 2 worlds=1024 rollout_steps=64 epochs=5 minibatches=4
+    python docs/benchmarks/torchscript_ab.py maddpg 2                # what-if: TorchScript forced on
 
 prints the median time of 40 iterations, of its rollout and of its update, each way, and their
 ratios (Python / TorchScript: above 1 means TorchScript is faster). The learner itself runs
@@ -23,7 +23,7 @@ from tirelay import RelayConfig
 from tirelay.train.algos import make_learner
 from tirelay.train.networks.scripted import lanes_calls, python_only
 
-from ab_setup import ab_config  # beside this script (docs/examples)
+from ab_setup import ab_config  # beside this script (docs/benchmarks)
 
 algo, threads, tc, lanes, offpolicy = ab_config(sys.argv[1:])
 learner = make_learner(RelayConfig(), tc, lanes=lanes, processes=False)  # TorchScript is for thread lanes

@@ -4,7 +4,7 @@ Evaluates HeuristicPolicy over a grid of its cohesion and power margin, and a va
 also pulls UAV pairs lying just beyond d_max_uu (where R_uav scores -0.5) to just inside it,
 on the same 1000 evaluation worlds as `tirelay eval --policy heuristic --episodes 1000`.
 
-    python docs/examples/heuristic_variants.py
+    python docs/benchmarks/heuristic_variants.py
 """
 
 from __future__ import annotations

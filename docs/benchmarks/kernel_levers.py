@@ -8,8 +8,8 @@
    vectoriser could pack), the same unrolled over 8 lanes, against numpy's and torch's vectorised
    log, in ns per value on one thread.
 
-    python docs/examples/kernel_levers.py            # 4096 worlds
-    python docs/examples/kernel_levers.py 65536
+    python docs/benchmarks/kernel_levers.py            # 4096 worlds
+    python docs/benchmarks/kernel_levers.py 65536
 """
 import sys
 import time
