@@ -5,7 +5,7 @@ upward) straight from the kernel and unmaps it when freed, so the next tensor of
 faults its pages in again, zero-filled by the kernel, 4 KB at a time. A PPO update allocates
 and frees hundreds of 0.1-3 MB activations and gradients per minibatch: a 15-second `tirelay
 bench train` took 1.2-2.0 million minor page faults that way, 95 thousand with the settings
-below (docs/training.md, "Memory allocation"). Linux with glibc only; elsewhere nothing changes.
+below (docs/engineering.md, "Memory allocation"). Linux with glibc only; elsewhere nothing changes.
 `TIRELAY_KEEP_FREED_MEMORY=0` in the environment leaves glibc's defaults (to compare, or where
 the process's resident memory matters more than speed).
 """

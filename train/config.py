@@ -106,7 +106,7 @@ class TrainConfig:
     """Hidden activation: 'tanh' or 'relu'."""
     tanh: str = "sigmoid"
     """How the networks compute a hidden tanh: 'sigmoid' = 2 sigmoid(2x) - 1 (within 2e-7 of tanh, and about 4x
-    cheaper than torch.tanh on CPUs where torch's vectorised tanh is slow, docs/training.md) or 'torch' =
+    cheaper than torch.tanh on CPUs where torch's vectorised tanh is slow, docs/engineering.md) or 'torch' =
     torch.tanh (bit for bit the runs of tirelay before 'sigmoid'; checkpoints and run folders saved then
     load with it)."""
     log_std_init: float = -0.5

@@ -53,7 +53,7 @@ def set_threads(threads: int, lanes: bool = False) -> int:
     """Set this process's torch threads for `threads` (0 leaves torch's default, -1 is auto) and
     return the count used. With `lanes` (a learner that splits its update over threads: MAPPO) and
     2+ threads, torch gets one intra-op thread and the count returned is the lanes' (see
-    docs/training.md: two lanes measured faster than two intra-op threads); otherwise torch's
+    docs/engineering.md: two lanes measured faster than two intra-op threads); otherwise torch's
     intra-op threads are set to the count."""
     import torch
 

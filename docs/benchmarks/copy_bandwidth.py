@@ -1,5 +1,5 @@
 """Memory bandwidth of one core, and of two at once: torch copies of 67 MB arrays on one thread in
-one process, then in two processes side by side (docs/training.md, "Lanes in processes").
+one process, then in two processes side by side (docs/engineering.md, "Lanes in processes").
 
     python docs/benchmarks/copy_bandwidth.py
 """

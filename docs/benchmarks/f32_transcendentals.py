@@ -1,5 +1,5 @@
 """What float32 would buy the step's arithmetic: a Taichi loop of log, exp, cos and sqrt over 2^20
-values in float64 (the kernels' precision) and in float32 (README, Performance).
+values in float64 (the kernels' precision) and in float32 (docs/engineering.md).
 
     python docs/benchmarks/f32_transcendentals.py
 """

@@ -1,4 +1,4 @@
-"""Levers for the step at 4096 worlds (issue 15), measured rather than assumed (README, Performance).
+"""Levers for the step at 4096 worlds (issue 15), measured rather than assumed (docs/engineering.md).
 
 1. A step specialised per config: the int parameter block (dims, offsets, modes) as compile-time
    constants, so every inner loop has a constant trip count and no offset is read at run time.

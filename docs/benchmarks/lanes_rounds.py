@@ -1,5 +1,5 @@
 """Interleaved rounds of whole training iterations: an old checkout on one torch thread, and this
-checkout with MAPPO's two update lanes on threads and in processes (docs/training.md, "Lanes in
+checkout with MAPPO's two update lanes on threads and in processes (docs/engineering.md, "Lanes in
 processes"). Each round runs every setting once in each configuration, each in a fresh process;
 the machine's speed drifts, so only a round's own ratios compare:
 

@@ -1,4 +1,4 @@
-"""Where a one-world step's time goes at launch (README, Performance; kernels/launch.py):
+"""Where a one-world step's time goes at launch (docs/performance.md; kernels/launch.py):
 Taichi's ordinary kernel call against the bound launch, and the action check in torch and numpy.
 
     python docs/benchmarks/launch_cost.py

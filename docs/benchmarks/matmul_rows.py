@@ -1,6 +1,6 @@
 """Does torch's CPU matmul round a row the same whatever the number of rows in the call? For each
 layer shape (in -> out) of the population MLPs, rows 0..m-1 of a batched `torch.baddbmm` over M rows
-against the same op on those m rows alone; prints the (M, m) where any bit differs (docs/training.md,
+against the same op on those m rows alone; prints the (M, m) where any bit differs (docs/engineering.md,
 "Lanes in processes": why lane processes need LANE_MIN_WORLDS worlds each).
 
     python docs/benchmarks/matmul_rows.py

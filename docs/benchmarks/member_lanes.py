@@ -1,4 +1,4 @@
-"""MAPPO's lane processes split by member against split by rows (docs/training.md, "Lanes by member"):
+"""MAPPO's lane processes split by member against split by rows (docs/engineering.md, "Lanes by member"):
 two learners of the same recipe on two lane processes each, one with `lane_split = "members"` (the
 default) and one with "rows", their updates alternated in one sitting (each after its own rollout and
 a 10 ms pause, so that neither's lanes are still busy when the other's start); medians over the

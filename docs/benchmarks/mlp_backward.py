@@ -1,4 +1,4 @@
-"""PopMLP's written-out backward against autograd's (docs/training.md, "The MLP's backward written
+"""PopMLP's written-out backward against autograd's (docs/engineering.md, "The MLP's backward written
 out"): one lane's part of the default recipe (forward, losses, backward) both ways, alternated in one
 process on one torch thread; then the weight gradient of a thin layer both ways round, hᵀ g and
 (gᵀ h)ᵀ, with the bits compared. With `--profile`, torch's profiler's top ops over 10 parts each way;

@@ -3,7 +3,7 @@ network) buys end to end, measured in one process: two learners with the same se
 side, iteration for iteration, one with FlatAdam and one with torch.optim.Adam (foreach) and
 `nets.clip_grad_norm_per_member`, as before FlatAdam (gradients set to None before each backward). Both compute the same bits (the test suite
 checks it), so both do the same work, and they see the same machine moment by moment
-(docs/training.md, "Less Python around the arithmetic"):
+(docs/engineering.md, "Less Python around the arithmetic"):
 
     python docs/benchmarks/optim_ab.py mappo 2                       # algo, threads (2 = update lanes)
     python docs/benchmarks/optim_ab.py mixgreedy 2 worlds=1024 rollout_steps=64 epochs=5 minibatches=4

@@ -1,6 +1,6 @@
 """What one lane's part of a minibatch costs as its rows grow: a PPO part (actor and critic forward,
 losses, backward) of the default recipe on one torch thread, after a real rollout, at 256 to 4,096
-rows per member (docs/training.md, "Lanes in processes"). Run it twice: the machine's speed drifts.
+rows per member (docs/engineering.md, "Lanes in processes"). Run it twice: the machine's speed drifts.
 
     python docs/benchmarks/part_rows.py
 """

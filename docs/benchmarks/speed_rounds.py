@@ -1,5 +1,5 @@
 """Interleaved rounds of `train_speed.py` under an old checkout and this one, and the table of their
-ratios (docs/training.md, issue 14's end-to-end figures). Each round runs every setting once under
+ratios (docs/engineering.md, issue 14's end-to-end figures). Each round runs every setting once under
 each checkout, old first; the machine's speed drifts, so only a round's own ratio compares:
 
     python docs/benchmarks/speed_rounds.py /path/to/2d57933-checkout 4 results.csv      # ~15 minutes

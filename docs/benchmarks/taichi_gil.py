@@ -1,5 +1,5 @@
 """Does a Taichi kernel launch release Python's lock? A Python thread counts while the main thread
-runs one long kernel; it counts at its usual pace only if the launch lets it run (docs/training.md,
+runs one long kernel; it counts at its usual pace only if the launch lets it run (docs/engineering.md,
 "Lanes in processes": why lanes on threads wait while one of them steps the simulator).
 
     python docs/benchmarks/taichi_gil.py

@@ -1,4 +1,4 @@
-"""The networks' tanh as 2σ(2x) - 1 against torch.tanh (docs/training.md, "The tanh through the
+"""The networks' tanh as 2σ(2x) - 1 against torch.tanh (docs/engineering.md, "The tanh through the
 sigmoid"): first each op alone on one torch thread, at the shapes of a hidden layer's output in the
 learners (ns an element, medians of 50 calls), and how far each tanh is from float64's; then, with a
 learner's name, whole iterations of that learner with `tanh = "torch"` and `tanh = "sigmoid"`,

@@ -1,7 +1,7 @@
 """What the TorchScript functions (train/networks/scripted.py) buy end to end, measured in one process:
 whole training iterations (rollout + update) alternate between the scripted functions and the same
 functions as plain Python (`python_only()`, what TIRELAY_TORCHSCRIPT=0 runs: the same ops, the same
-bits), so both see the same machine moment by moment (docs/training.md, "One call per chunk of
+bits), so both see the same machine moment by moment (docs/engineering.md, "One call per chunk of
 work"):
 
     python docs/benchmarks/torchscript_ab.py mappo 2                 # algo, threads (2 = update lanes)

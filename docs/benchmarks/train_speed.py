@@ -1,6 +1,6 @@
 """World-steps/s of full training iterations (rollout + update) through `bench_train`, the API that
 commit 2d57933's checkout has too, so both commits take the same train fields (its `bench train`
-CLI sets env fields only). Run it under each checkout, interleaved (docs/training.md):
+CLI sets env fields only). Run it under each checkout, interleaved (docs/engineering.md):
 
     python docs/benchmarks/train_speed.py mappo 1                  # algo, threads (2 = update lanes)
     python docs/benchmarks/train_speed.py mixgreedy 2 worlds=1024 rollout_steps=64 epochs=5 minibatches=4

@@ -1,5 +1,5 @@
 """Where one PPO update of the default recipe spends its time, and what the levers left would buy
-(docs/training.md, "Where the update's time goes"). After a real rollout, on one torch thread:
+(docs/engineering.md, "Where the update's time goes"). After a real rollout, on one torch thread:
 
     python docs/benchmarks/update_costs.py            # run from a checkout; ~1 minute
     python docs/benchmarks/update_costs.py part & python docs/benchmarks/update_costs.py part; wait

@@ -1,4 +1,4 @@
-"""Levers tried on MAPPO's update (docs/training.md, issue 14): one update of the default recipe,
+"""Levers tried on MAPPO's update (docs/engineering.md, issue 14): one update of the default recipe,
 the same rollout and parameters each time, each variant alternating with plain fp32 in one process
 (medians of 5).
 

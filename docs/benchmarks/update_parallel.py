@@ -1,4 +1,4 @@
-"""Ways to use both cores in MAPPO's update (docs/training.md, issue 14), on one minibatch of the
+"""Ways to use both cores in MAPPO's update (docs/engineering.md, issue 14), on one minibatch of the
 default recipe after a real rollout (1 seed, 3 independent actors, 4096 world-steps per minibatch).
 
 1. The actors' and the critic's shares of a minibatch's forward + backward: the bound on running

@@ -1,5 +1,5 @@
 """Where MAPPO's update on two lane processes split by rows (`lane_split = "rows"`) spends a minibatch
-(docs/training.md, "The tanh through the sigmoid", the issue's standing): main's own part, its wait for
+(docs/engineering.md, "The tanh through the sigmoid", the issue's standing): main's own part, its wait for
 the worker's part, the rest of the minibatch gradient (rows into the shared block, the sum of the
 parts), then the per-member clip of both groups, the Adam step and publishing the parameters; and the
 update's once-per-iteration training batch. Medians over 12 updates of the default recipe (or of

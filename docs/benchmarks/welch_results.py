@@ -1,4 +1,4 @@
-"""Welch's test between two sweeps' results, learner by learner (docs/training.md: the sigmoid tanh and
+"""Welch's test between two sweeps' results, learner by learner (docs/engineering.md: the sigmoid tanh and
 the threads against the one-thread torch.tanh runs): each run's per-seed mean evaluated returns, their
 means, and Welch's t-test from `tirelay.train.experiments.stats.compare`.
 

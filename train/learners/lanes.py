@@ -3,7 +3,7 @@ and does its share of the update (its own members, or its part of every minibatc
 torch thread, in its own process.
 
 Threads of one process share Python's lock, and every Taichi launch holds it throughout
-(docs/training.md, "Lanes in processes"); processes share nothing but memory. With `lanes`
+(docs/engineering.md, "Lanes in processes"); processes share nothing but memory. With `lanes`
 L >= 2 (`--threads L`, `TrainConfig.lanes_in = "processes"`, POSIX systems) the main process is
 lane 0 and starts L - 1 workers (`python -m tirelay.train.learners.lanes`):
 

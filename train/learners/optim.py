@@ -3,7 +3,7 @@
 The learners step small population networks, so most of an optimiser step is per-tensor
 overhead: torch's foreach ops loop over the tensors on the CPU (a dispatch, a scalar wrapped
 into a tensor, an output allocated for each), and torch.optim.Adam adds its bookkeeping
-(checks, grouping by device and dtype, two `.item()` per parameter; docs/training.md, "Less
+(checks, grouping by device and dtype, two `.item()` per parameter; docs/engineering.md, "Less
 Python around the arithmetic", `docs/benchmarks/optim_ab.py` times both). `FlatAdam` moves each
 group's parameters into one contiguous buffer (every parameter becomes a view of it, in group
 order, so the modules do not notice), keeps the gradients and both moment estimates in buffers

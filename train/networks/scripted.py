@@ -2,7 +2,7 @@
 
 A function compiled by `torch.jit.script` runs all its ops inside one call that releases
 Python's lock (the GIL); the same ops called one by one from Python take the lock back after
-every op, and two lanes' threads then wait on each other at every small op (docs/training.md,
+every op, and two lanes' threads then wait on each other at every small op (docs/engineering.md,
 "One call per chunk of work"). So the functions run in TorchScript only inside `lanes_calls()`,
 which MAPPO's update lanes enter on each of their threads; everywhere else (one lane, rollouts,
 evaluation, the off-policy learners' updates on intra-op threads) a thread has the interpreter to
