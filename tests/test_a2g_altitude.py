@@ -104,6 +104,7 @@ def test_p_los_is_al_hourani_at_the_links_elevation(environment, theta_deg):
     assert float(info["p_los"][0]) == pytest.approx(1.0 / (1.0 + a * math.exp(-b * (theta - a))), rel=1e-6)
 
 
+@pytest.mark.slow
 def test_los_is_drawn_per_link_at_its_probability():
     cfg = RelayConfig(channel="a2g", environment="urban", n_nfz=0)
     env = RelayEnv(cfg, 2048, seed=4)

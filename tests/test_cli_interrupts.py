@@ -107,6 +107,7 @@ def resume_and_compare(run_dir, uninterrupted):
             assert torch.equal(a, b), (key, name)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_mid_run_keeps_a_checkpoint_and_resume_ends_as_an_uninterrupted_run(
         sig, config_file, uninterrupted, tmp_path):
@@ -129,6 +130,7 @@ def test_a_signal_mid_run_keeps_a_checkpoint_and_resume_ends_as_an_uninterrupted
     resume_and_compare(run_dir, uninterrupted)
 
 
+@pytest.mark.slow
 def test_a_signal_during_a_checkpoint_write_leaves_a_whole_checkpoint(config_file, uninterrupted, tmp_path):
     run_dir = tmp_path / "run"
     proc = start(["train", "--config", str(config_file), "--out", str(run_dir), "--no-progress"], slow_writes=True)
@@ -145,6 +147,7 @@ def test_a_signal_during_a_checkpoint_write_leaves_a_whole_checkpoint(config_fil
     resume_and_compare(run_dir, uninterrupted)
 
 
+@pytest.mark.slow
 def test_a_signal_before_the_first_checkpoint_then_resume_starts_the_run_again(config_file, uninterrupted, tmp_path):
     run_dir = tmp_path / "run"
     proc = start(["train", "--config", str(config_file), "--out", str(run_dir), "--no-progress"])
@@ -159,6 +162,7 @@ def test_a_signal_before_the_first_checkpoint_then_resume_starts_the_run_again(c
     resume_and_compare(run_dir, uninterrupted)  # no dead end: the saved config starts again
 
 
+@pytest.mark.slow
 def test_a_second_signal_exits_at_once_without_a_traceback(config_file, tmp_path):
     run_dir = tmp_path / "run"
     proc = start(["train", "--config", str(config_file), "--out", str(run_dir), "--no-progress"], slow_writes=True)
@@ -190,6 +194,7 @@ def test_resume_of_a_folder_without_config_or_checkpoint_is_one_clear_line(tmp_p
     ["render", "--worlds", "1", "--steps", "1e5", "--size", "120", "--out", "{d}/v.mp4"],
     ["calibrate", "--worlds", "65536", "--json", "{d}/c.json"],
 ])
+@pytest.mark.slow
 def test_other_commands_stop_at_once_with_one_line_and_write_nothing(argv, tmp_path):
     proc = start([a.format(d=tmp_path) for a in argv])
     assert "loading torch and Taichi" in proc.stderr.readline()  # the handler is in place from here on

@@ -132,6 +132,7 @@ def test_state_dict_restores_the_simulator_exactly():
         RelayEnv(cfg, 4, seed=3).load_state_dict(saved)
 
 
+@pytest.mark.slow
 def test_the_profiling_step_with_every_phase_is_the_step_and_a_phase_left_out_is_skipped():
     from tirelay.bench import fixed_actions
     from tirelay.kernels import world as K

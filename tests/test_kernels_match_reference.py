@@ -94,6 +94,7 @@ def test_batteries_running_out_mid_episode_match():
 
 @pytest.mark.parametrize("environment, nfz_mode", [("suburban", "penalty"), ("urban", "block"),
                                                    ("dense_urban", "destroy"), ("highrise", "penalty")])
+@pytest.mark.slow
 @pytest.mark.parametrize("altitude_mode", ["fixed", "action"])
 def test_each_a2g_preset_and_altitude_mode_matches_for_whole_episodes(environment, nfz_mode, altitude_mode):
     # docs/model.md §13; big zones so block and destroy act, a low ceiling so climbs hit the bounds

@@ -108,6 +108,7 @@ def test_nothing_points_at_the_internal_model_contract():
     assert not hits, hits
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("lang,code", snippet_blocks(), ids=lambda x: x.split("\n")[0][:40])
 def test_a_readme_snippet_runs_as_written(lang, code, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)

@@ -21,6 +21,8 @@ import pytest
 
 from tirelay.train.experiments.report import AVERAGE_COLUMNS, ONSET_COLUMNS, PAPER_COLUMNS, TEST_COLUMNS
 
+pytestmark = pytest.mark.slow  # whole sweeps in worker processes: ~5 min here
+
 SWEEP = """
 [sweep]
 name = "tiny"

@@ -33,6 +33,7 @@ def faults(keep: str) -> tuple[bool, int]:
     return out[0] == "True", int(out[1])
 
 
+@pytest.mark.slow
 def test_kept_memory_spares_the_page_faults_of_repeated_tensors():
     tuned, with_keep = faults("1")
     untouched, without = faults("0")

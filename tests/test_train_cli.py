@@ -117,6 +117,7 @@ def test_bad_flag_values_are_reported_with_the_value(tmp_path, capsys):
         main(["train", "--steps", "2.5", "--out", str(tmp_path / "y")])
 
 
+@pytest.mark.slow
 def test_bench_train_reports_the_time_split(tmp_path, capsys):
     out = tmp_path / "bench.json"
     assert main(["bench", "train", "--seeds", "1", "2", "--iterations", "1", "--seconds", "0", "--worlds", "8",
@@ -129,6 +130,7 @@ def test_bench_train_reports_the_time_split(tmp_path, capsys):
     assert "rollout policy" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["masac", "maddpg"])
 def test_bench_train_measures_the_off_policy_learners_on_two_threads(tmp_path, capsys, algo):
     out = tmp_path / "bench.json"

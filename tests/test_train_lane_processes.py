@@ -85,6 +85,7 @@ def test_a_shared_block_is_the_same_memory_in_two_mappings():
 MIXTURE = dict(algo="mixgreedy", eps_correction="mixture", critic_per_agent=True)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("variant, lanes", [(dict(), 2), (MIXTURE, 2), (dict(share_policy=True, value_clip=0.2), 3)])
 def test_lane_processes_split_by_rows_give_the_thread_lanes_bits(variant, lanes):
     tc = TrainConfig(**{**BASE, **variant, "lane_split": "rows"})
@@ -113,6 +114,7 @@ def assert_trains_as(reference: MAPPO, procs: MAPPO) -> None:
     (dict(), 2, [((0, 3), (0, 0)), ((3, 4), (0, 2))]),
     (dict(algo="mixgreedy", eps_correction="mixture"), 2, [((0, 3), (0, 0)), ((3, 4), (0, 2))]),
     (dict(share_policy=True, value_clip=0.2), 3, [((0, 1), (0, 0)), ((1, 2), (0, 0)), ((2, 2), (0, 2))])])
+@pytest.mark.slow
 def test_lane_processes_split_by_member_give_one_threads_bits(variant, lanes, ranges):
     tc = TrainConfig(**{**BASE, **variant})
     procs = MAPPO(ENV, tc, lanes=lanes, processes=True)
@@ -120,6 +122,7 @@ def test_lane_processes_split_by_member_give_one_threads_bits(variant, lanes, ra
     assert_trains_as(MAPPO(ENV, tc), procs)
 
 
+@pytest.mark.slow
 def test_members_that_do_not_split_evenly_split_rows():
     # one shared actor (3x a critic's rows: 3 UAVs) and one critic cannot be even over 2 lanes
     env = RelayConfig(n_uavs=3, n_ground=3, max_steps=10)
@@ -132,6 +135,7 @@ def test_members_that_do_not_split_evenly_split_rows():
         per_agent.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("lane_split", ["rows", "members"])
 def test_checkpoints_move_between_thread_and_process_lanes(lane_split):
     tc = TrainConfig(**BASE, lane_split=lane_split)
@@ -155,6 +159,7 @@ def test_checkpoints_move_between_thread_and_process_lanes(lane_split):
         procs.close()
 
 
+@pytest.mark.slow
 def test_a_failed_lane_process_is_a_clear_error_and_close_stops_them():
     learner = MAPPO(ENV, TrainConfig(**BASE), lanes=2, processes=True)
     worker = learner._workers.workers[0]
@@ -175,6 +180,7 @@ def test_a_failed_lane_process_is_a_clear_error_and_close_stops_them():
     learner.state_dict()  # its networks and state stay readable
 
 
+@pytest.mark.slow
 def test_close_ends_the_lane_processes_and_lanes_in_picks_them():
     learner = make_learner(ENV, TrainConfig(**BASE), lanes=2)
     assert learner.processes and learner._workers is not None

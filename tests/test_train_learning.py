@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from tirelay.config import RelayConfig
 from tirelay.policies import make_policy
 from tirelay.train.checkpoint import TrainedPolicy, replica_actor
@@ -12,6 +14,7 @@ from tirelay.train.learners.mappo import MAPPO
 SMALL = RelayConfig(n_uavs=2, n_ground=3, max_steps=50)
 
 
+@pytest.mark.slow
 def test_mappo_beats_random_by_a_clear_margin_after_100k_world_steps():
     # ~7 s: 100k world-steps (31 iterations of 25 steps x 128 worlds); the evaluated return is
     # ~90-100 against random's ~49 (measured over seeds 0-3)

@@ -59,6 +59,7 @@ CASES = [  # (P, B, sizes): MAPPO's actors and critic, MASAC's critic, odd sizes
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("threads", [1, 2])
 @pytest.mark.parametrize("P, B, sizes", CASES)
 def test_written_out_backward_is_autograds_bit_for_bit(threads, P, B, sizes):

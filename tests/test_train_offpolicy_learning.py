@@ -24,6 +24,7 @@ def one_thread():
     torch.set_num_threads(before)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo, margin", [("maddpg", 20.0), ("masac", 30.0)])
 def test_an_off_policy_baseline_beats_random_by_a_clear_margin(algo, margin, one_thread):
     # 50k world-steps per learner: 15-25 s each on the 2-core CI machine

@@ -43,6 +43,7 @@ def test_no_shaping_leaves_the_reward_as_is():
     assert learner._shaped_reward() is learner.ro.reward
 
 
+@pytest.mark.slow
 def test_the_kickstart_clones_the_heuristic():
     cfg = RelayConfig(max_steps=40)
     tc = TrainConfig(algo="mappo", worlds=16, seeds=1, features="rich", pretrain="heuristic", pretrain_worlds=256,
