@@ -1,4 +1,4 @@
-"""MODEL §13 as a specification: the air-to-ground LoS channel and altitude as an action.
+"""docs/model.md §13 as a specification: the air-to-ground LoS channel and altitude as an action.
 
 The NumPy reference is the model; the kernels are held to it in test_kernels_match_reference.
 """
@@ -20,7 +20,7 @@ from tirelay.reference import ReferenceEnv
 from tirelay.reference_parts import fspl_db, link_prob
 from tirelay.spec import obs_segments, state_segments
 
-# Al-Hourani, Kandeepan and Lardner (2014) as MODEL §13 tabulates it: a, b, eta_LoS, eta_NLoS.
+# Al-Hourani, Kandeepan and Lardner (2014) as docs/model.md §13 tabulates it: a, b, eta_LoS, eta_NLoS.
 PAPER = {"suburban": (4.88, 0.43, 0.1, 21.0), "urban": (9.61, 0.16, 1.0, 20.0),
          "dense_urban": (12.08, 0.11, 1.6, 23.0), "highrise": (27.23, 0.08, 2.3, 34.0)}
 
@@ -104,6 +104,7 @@ def test_p_los_is_al_hourani_at_the_links_elevation(environment, theta_deg):
     assert float(info["p_los"][0]) == pytest.approx(1.0 / (1.0 + a * math.exp(-b * (theta - a))), rel=1e-6)
 
 
+@pytest.mark.slow
 def test_los_is_drawn_per_link_at_its_probability():
     cfg = RelayConfig(channel="a2g", environment="urban", n_nfz=0)
     env = RelayEnv(cfg, 2048, seed=4)

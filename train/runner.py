@@ -38,7 +38,7 @@ from tirelay.train.config import OFFPOLICY_ALGOS, TrainConfig, read_run_config, 
 from tirelay.train.divergence import Diverged, actions_diverged, advice, check_finite, lower_rates_flags
 from tirelay.train.eval_curve import EvalCurve
 from tirelay.train.learners.population import PopulationLearner
-from tirelay.train.logger import MetricsLog, plot_learning_curve
+from tirelay.train.logger import MetricsLog, last_logged_return, plot_learning_curve
 
 # TrainConfig fields that a resumed run may change (the rest define the run): the budget, the
 # bookkeeping, how the work is spread, and the step sizes (a diverged run goes on with lower ones).
@@ -64,7 +64,7 @@ def set_threads(threads: int, lanes: bool = False) -> int:
     """Set this process's torch threads for `threads` (0 leaves torch's default, -1 is auto) and
     return the count used. With `lanes` (a learner that splits its update over threads: MAPPO) and
     2+ threads, torch gets one intra-op thread and the count returned is the lanes' (see
-    docs/training.md: two lanes measured faster than two intra-op threads); otherwise torch's
+    docs/engineering.md: two lanes measured faster than two intra-op threads); otherwise torch's
     intra-op threads are set to the count."""
     import torch
 
@@ -227,7 +227,7 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
     curve = EvalCurve(tc.eval_worlds)
     done_here = 0
     saved_at = None  # iteration of the last checkpoint written by this call
-    last_return = math.nan
+    last_return = last_logged_return(run_dir / "metrics.csv") if resumed else math.nan  # the bar's ret=
 
     def checkpoint() -> None:
         nonlocal saved_at
@@ -258,7 +258,7 @@ def _train(run_dir: Path, env_cfg, tc, resume, resume_changes, env_changes, prog
             if finished:
                 last_return = sum(finished) / len(finished)
             bar.update(min(learner.env_steps, tc.steps) - bar.n)
-            bar.set_postfix(sps=f"{sps:,.0f}", ret=f"{last_return:.1f}", eps=f"{metrics['eps'][0]:.3f}")
+            bar.set_postfix(sps=f"{sps:,.0f}", ret="-" if math.isnan(last_return) else f"{last_return:.1f}", eps=f"{metrics['eps'][0]:.3f}")
             if learner.iteration % tc.checkpoint_every == 0:
                 checkpoint()
             done_here += 1

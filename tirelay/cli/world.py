@@ -87,7 +87,7 @@ def _cmd_rollout(args) -> int:
         return 1
     summary = stats.summary()
     print(f"policy {args.policy}: {stats.episodes} episodes over {args.worlds} worlds (mean ± 95% CI half-width)")
-    print(metrics_table({args.policy: summary}))
+    print(metrics_table({args.policy: summary}, config))
     payload = {"policy": args.policy, "worlds": args.worlds, "steps": args.steps, "seed": args.seed,
                "config": config.to_dict(), "metrics": summary}
     if args.policy == "planner":
@@ -117,7 +117,7 @@ def _cmd_calibrate(args) -> int:
     if a2g:
         elevations, altitudes = list(ELEVATIONS_DEG), list(ALTITUDES_M)
         los = los_curve(config, elevations)
-        print("line-of-sight probability P_LoS by elevation angle, each environment preset (MODEL §13)")
+        print("line-of-sight probability P_LoS by elevation angle, each environment preset (docs/model.md §13)")
         print(format_table(["environment \\ elevation"] + [f"{e} deg" for e in elevations],
                            [[name + (" (this config)" if name == config.environment else "")]
                             + [f"{v:.2f}" for v in row] for name, row in los.items()]))
@@ -134,7 +134,7 @@ def _cmd_calibrate(args) -> int:
     for name in POLICIES:
         summaries[name] = evaluate_policy(config, name, args.worlds, config.max_steps, args.seed).summary()
     print(f"built-in policies, one episode in each of {args.worlds} worlds (mean ± 95% CI half-width)")
-    print(metrics_table(summaries))
+    print(metrics_table(summaries, config))
     ret = {n: summaries[n]["return"] for n in summaries}
     best_floor = max(ret["random"]["mean"], ret["hover"]["mean"])
     lead = ret["heuristic"]["mean"] - best_floor

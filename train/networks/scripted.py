@@ -2,12 +2,12 @@
 
 A function compiled by `torch.jit.script` runs all its ops inside one call that releases
 Python's lock (the GIL); the same ops called one by one from Python take the lock back after
-every op, and two lanes' threads then wait on each other at every small op (docs/training.md,
+every op, and two lanes' threads then wait on each other at every small op (docs/engineering.md,
 "One call per chunk of work"). So the functions run in TorchScript only inside `lanes_calls()`,
 which MAPPO's update lanes enter on each of their threads; everywhere else (one lane, rollouts,
 evaluation, the off-policy learners' updates on intra-op threads) a thread has the interpreter to
 itself and TorchScript's per-op cost, no lower than eager's, buys nothing (there it was no faster or
-slower: `python docs/examples/torchscript_ab.py`), so they run as Python.
+slower: `python docs/benchmarks/torchscript_ab.py`), so they run as Python.
 The interpreter runs unoptimised (no autodiff subgraphs, no fusion: the graph executor's
 `optimize` flag is off around each call, and it is thread-local), so every op is the eager op
 and records its usual autograd node: forward and backward are bit for bit the eager ones.
