@@ -24,7 +24,7 @@ def fenced_blocks(text: str) -> list[tuple[str, str]]:
 
 def interface_blocks() -> list[tuple[str, str]]:
     text = README.read_text()
-    section = text[text.index("### Interfaces"):text.index("### Built-in policies")]
+    section = text[text.index("### Interfaces"):text.index("## The learners")]
     return [(lang, code) for lang, code in fenced_blocks(section) if lang in ("python", "bash")]
 
 
