@@ -84,3 +84,10 @@ def test_eval_compares_the_planner_with_the_heuristic_world_by_world(tmp_path, c
     diff = data["metrics"]["planner"]["return"]["mean"] - data["metrics"]["heuristic"]["return"]["mean"]
     assert pair["n"] == 6 and pair["diff"] == pytest.approx(diff)
     assert data["planner"]["cost"] == 12 and data["planner"]["simulated_world_steps"] == 12 * 12 * 6
+
+
+def test_the_planner_says_which_envs_it_can_branch():
+    from tirelay.reference import ReferenceEnv
+
+    with pytest.raises(TypeError, match="the planner branches RelayEnv worlds"):
+        PlannerPolicy(SMALL, candidates=2, horizon=1)(ReferenceEnv(SMALL, 2))

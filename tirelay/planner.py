@@ -96,6 +96,8 @@ class PlannerPolicy:
         """The batched env of the clones, (k, w, f) in that order; built on first use."""
         from tirelay.env import RelayEnv
 
+        if not isinstance(env, RelayEnv):
+            raise TypeError(f"the planner branches RelayEnv worlds (RelayEnv.copy_worlds), got a {type(env).__name__}")
         s, W = self.settings, env.num_worlds
         if self.sim is None or self.sim.num_worlds != s.candidates * W * s.futures:
             self.sim = RelayEnv(self.config, s.candidates * W * s.futures, seed=[0] * s.candidates, arch=env.arch)

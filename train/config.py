@@ -36,6 +36,12 @@ PRESETS: dict[str, dict[str, Any]] = {
     "strong": {"algo": "mappo", "features": "rich", "pretrain": "heuristic", "pretrain_rounds": 3,
                "log_std_init": -1.0, "lr": 1e-3, "critic_lr": 1e-3, "shield": True},
     "invariant": {"algo": "mappo", "encoder": "set"},
+    # the planner's clone (docs/planner.md): behaviour cloning + DAgger with the planner as teacher, the
+    # orbit and the shield; then PPO with little noise and a small step, which keeps the clone (more
+    # noise or a larger step pulled it back to the heuristic's level)
+    "taught": {"algo": "mappo", "features": "rich", "pretrain": "planner", "pretrain_rounds": 3,
+               "teacher_candidates": 8, "teacher_horizon": 10, "orbit": True, "shield": True,
+               "log_std_init": -2.5, "lr": 1e-4, "critic_lr": 1e-3},
 }
 
 

@@ -92,8 +92,9 @@ def register(sub, bench_sub) -> None:
     p.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     p.add_argument("--preset", default="default", choices=sorted(PRESETS),
                    help="a named recipe of train fields, below --config and explicit flags: 'strong' (MAPPO on rich "
-                        "features, kickstarted from the heuristic; docs/strong-recipe.md), 'invariant' (the set "
-                        "encoder: one policy for any n_uavs and n_ground) (default: default)")
+                        "features, kickstarted from the heuristic; docs/strong-recipe.md), 'taught' (the same kickstarted "
+                        "from the planner, with the orbit; docs/planner.md), 'invariant' (the set encoder: one "
+                        "policy for any n_uavs and n_ground) (default: default)")
     add_config_args(p, "env fields at top level or under [env], and a [train] table")
     add_train_config_flags(p)
     add_help_all(p, names - EVERYDAY_FIELDS)
