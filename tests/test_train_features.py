@@ -173,6 +173,6 @@ def test_set_encoder_config_resolves_a_shared_actor_on_rich_features():
     assert TrainConfig(algo="mappo").features == "raw"
     with pytest.raises(ValueError, match="features must be 'rich'"):
         TrainConfig(algo="mappo", encoder="set", features="raw")
-    with pytest.raises(ValueError, match="encoder/features/shield apply to mixgreedy and mappo"):
+    with pytest.raises(ValueError, match="encoder/features/shield/orbit apply to mixgreedy and mappo"):
         TrainConfig(algo="masac", features="rich")
     assert math.isclose(TrainConfig(algo="mappo", shaping=2).shaping, 2.0)

@@ -81,8 +81,11 @@ def train(env_name: str = "tirelay", iterations: int = 10, worlds: int = 256, st
     env = make_env(env_name, worlds, seed, max_steps)
     policy, critic = build(env)
     frames = worlds * steps
-    collector = Collector(env, policy, frames_per_batch=frames, total_frames=frames * iterations,
-                          auto_register_policy_transforms=False)
+    try:  # torchrl >= 0.12 would register the policy's transforms on the env; ours has none to register
+        collector = Collector(env, policy, frames_per_batch=frames, total_frames=frames * iterations,
+                              auto_register_policy_transforms=False)
+    except TypeError:  # torchrl 0.11 (the version BenchMARL 1.5 allows) has no such option
+        collector = Collector(env, policy, frames_per_batch=frames, total_frames=frames * iterations)
     loss = ClipPPOLoss(policy, critic, clip_epsilon=0.2, entropy_coeff=1e-4, normalize_advantage=False)
     loss.set_keys(reward=(GROUP, "reward"), action=(GROUP, "action"), value=(GROUP, "state_value"),
                   sample_log_prob=(GROUP, "action_log_prob"), done=(GROUP, "done"), terminated=(GROUP, "terminated"))
