@@ -85,6 +85,7 @@ MAX_STEPS_LIMIT = 1_000_000
 NFZ_MODES = ("penalty", "block", "destroy")
 CHANNELS = ("fspl", "a2g")
 ALTITUDE_MODES = ("fixed", "action")
+INTERFERENCES = ("none", "cochannel")
 
 # Al-Hourani et al. 2014 air-to-ground presets (docs/model.md §13): a, b, eta_LoS dB, eta_NLoS dB,
 # and our sigma_LoS, sigma_NLoS dB. A field left at None takes its value from `environment`.
@@ -191,6 +192,18 @@ class RelayConfig:
     k_climb_mah_per_m: float = 0.02
     """Energy per metre climbed (descending costs nothing beyond hover)."""
 
+    # --- co-channel interference (docs/model.md §14) ---
+    interference: str = "none"
+    """'none': every link judged on its own signal (docs/model.md §5); 'cochannel': UAVs on one channel interfere (SINR)."""
+    n_channels: int = 1
+    """Channels shared by the UAVs with interference='cochannel'; UAV u transmits on channel u mod n_channels."""
+    noise_dbm: float = -94.0
+    """Receiver noise floor N_0 (thermal noise over 20 MHz plus a 7 dB noise figure)."""
+    sinr_th_db: float = 0.0
+    """SINR at which the interference factor of a link is 0.5."""
+    sinr_scale_db: float = 2.0
+    """Width of the logistic SINR factor."""
+
     # --- energy (docs/model.md §6) ---
     battery_mah: float = 4000.0
     """E_cap, battery capacity."""
@@ -263,16 +276,23 @@ class RelayConfig:
         return self.altitude_mode == "action"
 
     @property
+    def cochannel(self) -> bool:
+        """True when links are judged on their SINR (docs/model.md §14)."""
+        return self.interference == "cochannel"
+
+    @property
     def obs_dim(self) -> int:
         n, m = self.n_uavs, self.n_ground
         alt = n if self.altitude_control else 0  # own altitude + the others' relative altitudes
-        return 5 + 3 * m + 3 * (n - 1) + 4 * self.obs_nfz + alt
+        chan = 1 + 2 * (n - 1) if self.cochannel else 0  # own channel + the others' powers and same-channel flags
+        return 5 + 3 * m + 3 * (n - 1) + 4 * self.obs_nfz + alt + chan
 
     @property
     def state_dim(self) -> int:
         n, m, k = self.n_uavs, self.n_ground, self.k_max
         alt = n if self.altitude_control else 0
-        return 2 * n + 2 * m + 3 * k + m + 2 * n + k + 1 + alt
+        chan = 2 * n if self.cochannel else 0  # every UAV's power and channel
+        return 2 * n + 2 * m + 3 * k + m + 2 * n + k + 1 + alt + chan
 
     @property
     def act_dim(self) -> int:
@@ -379,6 +399,14 @@ class RelayConfig:
             need(self.alt_min_m <= self.uav_altitude_m <= self.alt_max_m,
                  f"uav_altitude_m (where episodes start) must lie in [alt_min_m, alt_max_m] = "
                  f"[{self.alt_min_m}, {self.alt_max_m}] with altitude_mode='action', got {self.uav_altitude_m}")
+
+        # docs/model.md §14
+        need(self.interference in INTERFERENCES,
+             f"interference must be one of {INTERFERENCES}, got {self.interference!r}")
+        need(isinstance(self.n_channels, int) and not isinstance(self.n_channels, bool),
+             f"n_channels must be an integer, got {self.n_channels!r}")
+        need(self.n_channels >= 1, f"n_channels must be >= 1, got {self.n_channels}")
+        positive("sinr_scale_db")
 
     # ------------------------------------------------------------- conversions
     def replace(self, **changes: Any) -> "RelayConfig":

@@ -174,7 +174,8 @@ class ReferenceEnv:
             episode_coverage=np.zeros(w_all, f32), episode_connectivity=np.zeros(w_all, f32),
             episode_energy_mah=np.zeros(w_all, f32), episode_nfz_violations=np.zeros(w_all, f32),
             altitude_m=np.zeros(w_all, f32), episode_altitude_m=np.zeros(w_all, f32),
-            episode_p_los=np.zeros(w_all, f32),
+            episode_p_los=np.zeros(w_all, f32), sinr_db=np.zeros(w_all, f32),
+            interference_limited=np.zeros(w_all, f32),
         )
         assert set(info) == set(INFO_DOC)
         obs = np.zeros((w_all, n, self.obs_dim), f32)
@@ -273,7 +274,8 @@ class ReferenceEnv:
 
         # 5-6. links, coverage, relay connectivity
         alt_m = uav_altitudes_m(cfg, _f64(self._uav_alt[w]))
-        p_ug, los_ug, p_los = link_probs_ug(cfg, key, uav_xy, alt_m, power, active, gp_xy)
+        ground = link_probs_ug(cfg, key, uav_xy, alt_m, power, active, gp_xy)
+        p_ug, los_ug, p_los = ground.p, ground.los, ground.p_los
         d_uu = uav_distances_m(cfg, uav_xy, alt_m)
         p_uu = link_probs_uu(cfg, key, d_uu, power, active)
         link_ug, link_uu = p_ug >= cfg.link_threshold, p_uu >= cfg.link_threshold
@@ -311,7 +313,10 @@ class ReferenceEnv:
         self._energy_sum[w] = _accumulate(self._energy_sum[w], energy.sum())
         self._nfz_sum[w] = _accumulate(self._nfz_sum[w], inside.sum())
         altitude = alt_m[active].sum() / active.sum() if active.any() else 0.0
-        p_los_mean = p_los.sum() / (active.sum() * cfg.n_ground) if active.any() else 0.0
+        n_links = active.sum() * cfg.n_ground  # UAV-GP links of the active UAVs
+        p_los_mean = p_los.sum() / n_links if active.any() else 0.0
+        sinr_mean = ground.sinr_db.sum() / n_links if active.any() else 0.0
+        limited = ground.limited.sum() / n_links if active.any() else 0.0
         self._alt_sum[w] = _accumulate(self._alt_sum[w], altitude)
         self._p_los_sum[w] = _accumulate(self._p_los_sum[w], p_los_mean)
 
@@ -325,6 +330,7 @@ class ReferenceEnv:
         info["p_ug"][w], info["p_uu"][w] = p_ug, p_uu
         info["link_ug"][w], info["link_uu"][w], info["covered"][w] = link_ug, link_uu, covered
         info["los_ug"][w], info["p_los"][w], info["altitude_m"][w] = los_ug, p_los_mean, altitude
+        info["sinr_db"][w], info["interference_limited"][w] = sinr_mean, limited
         info["done"][w] = done
         return reward, truncated, done
 
@@ -382,7 +388,7 @@ class ReferenceEnv:
         """(state_dim,) float32 global state of world w."""
         return global_state(self.config, _f64(self._uav_pos[w]), _f64(self._uav_alt[w]), _f64(self._battery[w]), self._alive[w],
                             int(self._t[w]), _f64(self._gp_pos[w]), self._covered[w],
-                            _f64(self._nfz[w]), int(self._nfz_count[w]))
+                            _f64(self._nfz[w]), int(self._nfz_count[w]), _f64(self._power[w]))
 
     # ------------------------------------------------------------ properties
 

@@ -7,6 +7,8 @@ callers round what they store to float32 once. See docs/model-notes.md.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from tirelay import rng
@@ -87,10 +89,60 @@ def uav_altitudes_m(cfg: RelayConfig, uav_alt: np.ndarray) -> np.ndarray:
     return uav_alt if cfg.altitude_control else np.full(len(uav_alt), cfg.uav_altitude_m)
 
 
+# ------------------------------------------------ co-channel interference (§14)
+
+
+def received_mw(rssi: np.ndarray) -> np.ndarray:
+    """Received power in mW of a link with RSSI `rssi` dBm: R = 10^((P + G_ant - PL)/10)."""
+    return 10.0 ** (rssi / 10.0)
+
+
+def uav_channels(cfg: RelayConfig) -> np.ndarray:
+    """(N,) channel of each UAV: u mod n_channels."""
+    return np.arange(cfg.n_uavs) % cfg.n_channels
+
+
+def co_channel_others(cfg: RelayConfig) -> np.ndarray:
+    """(N, N) float64: [u, w] = 1 where w != u shares u's channel (w interferes with u's links)."""
+    c = uav_channels(cfg)
+    return ((c[:, None] == c[None, :]) & ~np.eye(cfg.n_uavs, dtype=bool)).astype(np.float64)
+
+
+def interference_mw(cfg: RelayConfig, rssi: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """(N, X) interference at each receiver of the links u -> x with RSSIs `rssi` (N, X):
+    I[u, x] = sum of R[w, x] over live w != u on u's channel. For UAV receivers (X = N)
+    the caller passes a zero diagonal, so w = x adds nothing: w not in {u, x}."""
+    r = np.where(active[:, None], received_mw(rssi), 0.0)
+    return co_channel_others(cfg) @ r
+
+
+def sinr_db(rssi: np.ndarray, interference: np.ndarray, noise_dbm: float) -> np.ndarray:
+    """10 log10(R / (N_0 + I)), written RSSI - 10 log10(N_0 + I) (R in dBm is the RSSI)."""
+    return rssi - 10.0 * np.log10(10.0 ** (noise_dbm / 10.0) + interference)
+
+
+def sinr_factor(sinr: np.ndarray, sinr_th_db: float, sinr_scale_db: float) -> np.ndarray:
+    """Logistic SINR factor of a link probability, 0.5 at the threshold SINR."""
+    with np.errstate(over="ignore"):
+        return 1.0 / (1.0 + np.exp(-(sinr - sinr_th_db) / sinr_scale_db))
+
+
+# ------------------------------------------------------------------- links
+
+
+class GroundLinks(NamedTuple):
+    """UAV i -> GP j links, each (N, M); all 0 (False) for inactive UAVs."""
+
+    p: np.ndarray  # link probability (the sensitivity factor, times the SINR factor with interference)
+    los: np.ndarray  # bool, drawn line-of-sight (every link with channel='fspl')
+    p_los: np.ndarray  # P_LoS (1 with channel='fspl')
+    sinr_db: np.ndarray  # SINR in dB (interference='cochannel'; else 0)
+    limited: np.ndarray  # bool, SINR factor below the sensitivity factor (interference='cochannel')
+
+
 def link_probs_ug(cfg: RelayConfig, key: np.ndarray, uav_xy: np.ndarray, alt_m: np.ndarray,
-                  power_dbm: np.ndarray, active: np.ndarray, gp_xy: np.ndarray):
-    """UAV i -> GP j links: (N, M) probabilities, (N, M) bool LoS flags and (N, M) P_LoS;
-    all 0 for inactive UAVs. With channel='fspl' every link is LoS (P_LoS = 1)."""
+                  power_dbm: np.ndarray, active: np.ndarray, gp_xy: np.ndarray) -> GroundLinks:
+    """UAV i -> GP j links (see GroundLinks). All losses first, then every SINR from them."""
     n, m = len(uav_xy), len(gp_xy)
     h_m = cfg.area_m * pairwise_distance(uav_xy, gp_xy)
     alt = alt_m[:, None]
@@ -107,9 +159,17 @@ def link_probs_ug(cfg: RelayConfig, key: np.ndarray, uav_xy: np.ndarray, alt_m: 
     else:
         p_los, los = np.ones((n, m)), np.ones((n, m), dtype=bool)
         loss = fspl_db(d_m, cfg.freq_ghz) + cfg.sigma_ag_db * z + fade
-    p = link_prob(rssi_dbm(power_dbm[:, None], cfg.g_ant_db, loss), cfg.rssi_th_dbm, cfg.rssi_scale_db)
+    rssi = rssi_dbm(power_dbm[:, None], cfg.g_ant_db, loss)
+    p = link_prob(rssi, cfg.rssi_th_dbm, cfg.rssi_scale_db)
+    sinr, limited = np.zeros((n, m)), np.zeros((n, m), dtype=bool)
+    if cfg.cochannel:
+        sinr = sinr_db(rssi, interference_mw(cfg, rssi, active), cfg.noise_dbm)
+        factor = sinr_factor(sinr, cfg.sinr_th_db, cfg.sinr_scale_db)
+        limited = factor < p
+        p = p * factor
     on = active[:, None]
-    return np.where(on, p, 0.0), los & on, np.where(on, p_los, 0.0)
+    return GroundLinks(np.where(on, p, 0.0), los & on, np.where(on, p_los, 0.0),
+                       np.where(on, sinr, 0.0), limited & on)
 
 
 def uav_distances_m(cfg: RelayConfig, uav_xy: np.ndarray, alt_m: np.ndarray) -> np.ndarray:
@@ -132,8 +192,12 @@ def link_probs_uu(cfg: RelayConfig, key: np.ndarray, d_uu_m: np.ndarray, power_d
     fade = rayleigh_db(rng.draw_bits(key, rng.S_FADE_AA, item))
     rssi = rssi_dbm(power_dbm[:, None], cfg.g_ant_db, fspl_db(d_m, cfg.freq_ghz) + shadow + fade)
     p_directed = link_prob(rssi, cfg.rssi_th_dbm, cfg.rssi_scale_db)
-    p_pair = np.minimum(p_directed, p_directed.T)
     both_active = active[:, None] & active[None, :] & ~np.eye(n, dtype=bool)
+    if cfg.cochannel:  # the receiver's own transmission is no interference: a zero diagonal
+        rssi_off = np.where(np.eye(n, dtype=bool), -np.inf, rssi)
+        sinr = sinr_db(rssi, interference_mw(cfg, rssi_off, active), cfg.noise_dbm)
+        p_directed = p_directed * sinr_factor(sinr, cfg.sinr_th_db, cfg.sinr_scale_db)
+    p_pair = np.minimum(p_directed, p_directed.T)
     return np.where(both_active, p_pair, 0.0)
 
 
@@ -202,6 +266,16 @@ def r_uav(cfg: RelayConfig, d_uu_m: np.ndarray, active: np.ndarray, p_uu: np.nda
 # ------------------------------------------------------ observation, state
 
 
+def power_fraction(cfg: RelayConfig, power_dbm: np.ndarray) -> np.ndarray:
+    """(P - power_min) / (power_max - power_min): powers as the observation and state hold them."""
+    return (power_dbm - cfg.power_min_dbm) / (cfg.power_max_dbm - cfg.power_min_dbm)
+
+
+def channel_fraction(cfg: RelayConfig) -> np.ndarray:
+    """(N,) c / n_channels: channels as the observation and state hold them."""
+    return uav_channels(cfg) / cfg.n_channels
+
+
 def altitude_fraction(cfg: RelayConfig, alt_m: np.ndarray) -> np.ndarray:
     """(h - alt_min) / (alt_max - alt_min): altitudes as the observation and state hold them."""
     return (alt_m - cfg.alt_min_m) / (cfg.alt_max_m - cfg.alt_min_m)
@@ -225,12 +299,16 @@ def observation(cfg: RelayConfig, i: int, uav_xy: np.ndarray, uav_alt: np.ndarra
         slots[: len(nearest), 3] = 1.0
     return _by_segment(obs_segments(cfg), {
         "own_pos": p, "own_battery": battery[i] / cfg.battery_mah,
-        "own_power": (power_dbm[i] - cfg.power_min_dbm) / (cfg.power_max_dbm - cfg.power_min_dbm),
+        "own_power": power_fraction(cfg, power_dbm[i]),
         "own_alt": altitude_fraction(cfg, uav_alt[i]) if cfg.altitude_control else [],
+        "own_channel": channel_fraction(cfg)[i] if cfg.cochannel else [],
         "time": t / cfg.max_steps, "gp_rel": gp_xy - p, "gp_covered": covered,
         "uav_rel": uav_xy[others] - p,
         "uav_rel_alt": (uav_alt[others] - uav_alt[i]) / (cfg.alt_max_m - cfg.alt_min_m) if cfg.altitude_control else [],
-        "uav_alive": alive[others], "nfz": slots})
+        "uav_alive": alive[others],
+        "uav_power": power_fraction(cfg, power_dbm[others]) if cfg.cochannel else [],
+        "uav_same_channel": uav_channels(cfg)[others] == uav_channels(cfg)[i] if cfg.cochannel else [],
+        "nfz": slots})
 
 
 def _by_segment(segments, values: dict) -> np.ndarray:
@@ -244,10 +322,12 @@ def _by_segment(segments, values: dict) -> np.ndarray:
 
 def global_state(cfg: RelayConfig, uav_xy: np.ndarray, uav_alt: np.ndarray, battery: np.ndarray,
                  alive: np.ndarray, t: int, gp_xy: np.ndarray, covered: np.ndarray, nfz: np.ndarray,
-                 nfz_count: int) -> np.ndarray:
+                 nfz_count: int, power_dbm: np.ndarray) -> np.ndarray:
     """The critic's state (state_dim,) float32. nfz: (K_max, 3), zero rows for absent zones."""
     present = np.arange(cfg.k_max) < nfz_count
     return _by_segment(state_segments(cfg), {
         "uav_pos": uav_xy, "uav_alt": altitude_fraction(cfg, uav_alt) if cfg.altitude_control else [],
         "gp_pos": gp_xy, "nfz": nfz, "gp_covered": covered, "battery": battery / cfg.battery_mah,
-        "alive": alive, "nfz_present": present, "time": t / cfg.max_steps})
+        "alive": alive, "nfz_present": present, "time": t / cfg.max_steps,
+        "uav_power": power_fraction(cfg, power_dbm) if cfg.cochannel else [],
+        "uav_channel": channel_fraction(cfg) if cfg.cochannel else []})

@@ -74,17 +74,21 @@ def obs_segments(cfg: RelayConfig) -> dict[str, Segment]:
     """UAV i's observation, in order (docs/model-notes.md "Observation of UAV i")."""
     n, m = cfg.n_uavs, cfg.n_ground
     alt = 1 if cfg.altitude_control else 0  # the altitude segments are empty at fixed altitude
+    chan = 1 if cfg.cochannel else 0  # so are the channel segments without interference
     return _layout([
         ("own_pos", 1, 2, "own position (x, y) in map units"),
         ("own_battery", 1, 1, "battery / battery_mah"),
         ("own_power", 1, 1, "last power, (P - power_min) / (power_max - power_min)"),
         ("own_alt", alt, 1, "own altitude, (h - alt_min) / (alt_max - alt_min) (altitude_mode='action')"),
+        ("own_channel", chan, 1, "own channel, c / n_channels (interference='cochannel')"),
         ("time", 1, 1, "t / max_steps"),
         ("gp_rel", m, 2, "every GP's position minus own, x and y interleaved"),
         ("gp_covered", m, 1, "1 where the GP had an established link last step"),
         ("uav_rel", n - 1, 2, "other UAVs' positions minus own, ascending index, self skipped"),
         ("uav_rel_alt", alt * (n - 1), 1, "other UAVs' altitudes minus own / (alt_max - alt_min) (altitude_mode='action')"),
         ("uav_alive", n - 1, 1, "other UAVs' alive flags"),
+        ("uav_power", chan * (n - 1), 1, "other UAVs' last powers, normalised as own_power (interference='cochannel')"),
+        ("uav_same_channel", chan * (n - 1), 1, "1 where the other UAV shares own channel (interference='cochannel')"),
         ("nfz", cfg.obs_nfz, 4, "nearest zones by edge distance: centre minus own (2), radius, present flag"),
     ])
 
@@ -93,6 +97,7 @@ def obs_segments(cfg: RelayConfig) -> dict[str, Segment]:
 def state_segments(cfg: RelayConfig) -> dict[str, Segment]:
     """The critic's global state, in order (docs/model-notes.md "Global state")."""
     n, m, k = cfg.n_uavs, cfg.n_ground, cfg.k_max
+    chan = n if cfg.cochannel else 0
     return _layout([
         ("uav_pos", n, 2, "UAV positions (dead ones where they died)"),
         ("uav_alt", n if cfg.altitude_control else 0, 1, "UAV altitudes, (h - alt_min) / (alt_max - alt_min) (altitude_mode='action')"),
@@ -103,6 +108,8 @@ def state_segments(cfg: RelayConfig) -> dict[str, Segment]:
         ("alive", n, 1, "alive flags"),
         ("nfz_present", k, 1, "zone present flags"),
         ("time", 1, 1, "t / max_steps"),
+        ("uav_power", chan, 1, "UAVs' last powers, (P - power_min) / (power_max - power_min) (interference='cochannel')"),
+        ("uav_channel", chan, 1, "UAVs' channels, c / n_channels (interference='cochannel')"),
     ])
 
 

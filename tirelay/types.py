@@ -36,6 +36,8 @@ INFO_DOC = {
     "link_uu": "(W, N, N) bool, established UAV-UAV links",
     "p_los": "(W,) float32, mean air-ground LoS probability over the links of live UAVs (1 with channel='fspl')",
     "los_ug": "(W, N, M) bool, air-ground links drawn line-of-sight this step (all live links with 'fspl')",
+    "sinr_db": "(W,) float32, mean SINR (dB) over the UAV-GP links of live UAVs (interference='cochannel'; else 0)",
+    "interference_limited": "(W,) float32, fraction of those links whose SINR factor is below their sensitivity factor",
     "covered": "(W, M) bool",
     "done": "(W,) bool, the world finished an episode and was reset in this step",
     # valid only where done
