@@ -19,13 +19,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tirelay.config import A2G_FIELDS, ALTITUDE_MODES, CHANNELS, NFZ_MODES, RelayConfig
+from tirelay.config import A2G_FIELDS, ALTITUDE_MODES, CHANNELS, INTERFERENCES, NFZ_MODES, RelayConfig
 from tirelay.spec import FSPL_KM_GHZ_DB, N_ACC, N_TERMS, obs_segments, state_segments
 
 # ---- int parameter slots -------------------------------------------------
 _IP_NAMES = [
     "N", "M", "K", "C", "D", "DS", "OBS_NFZ", "MODE", "MAX_STEPS", "SPAWN_TRIES",
-    "K_LO", "K_HI", "A", "CHANNEL", "ALT_MODE",
+    "K_LO", "K_HI", "A", "CHANNEL", "ALT_MODE", "INTERFERENCE", "N_CHANNELS",
 ]
 # float parameter slots (order = RelayConfig field names)
 FP_FIELDS = [
@@ -35,9 +35,11 @@ FP_FIELDS = [
     "e_hover_mah", "k_move_mah_per_m", "k_comm_mah_per_w", "d_safe_ag_m", "d_max_ag_m",
     "hover_eps", "d_safe_uu_m", "d_max_uu_m", "w_dist", "w_comm", "w_explore", "w_energy",
     "w_nfz", "w_hover", "w_uav", "alt_min_m", "alt_max_m", "climb_max_m", "k_climb_mah_per_m",
+    "noise_dbm", "sinr_th_db", "sinr_scale_db",
 ]
-# derived: the FSPL constant, then the air-to-ground channel's values (set or from the preset)
-FP_DERIVED = ["fspl_const_db", *A2G_FIELDS]
+# derived: the FSPL constant, the air-to-ground channel's values (set or from the preset), the
+# noise floor in mW
+FP_DERIVED = ["fspl_const_db", *A2G_FIELDS, "noise_mw"]
 FP = {name: i for i, name in enumerate(FP_FIELDS + FP_DERIVED)}
 
 
@@ -65,6 +67,9 @@ _REGIONS = [
     ("i", "scratch_label", lambda d: (d["N"],)),
     ("i", "scratch_taken", lambda d: (d["K"],)),
     ("i", "scratch_gpmask", lambda d: (d["M"],)),
+    # this step's RSSI of every link, float64 as int32 pairs (regions.store_f64): the SINRs read them
+    ("i", "scratch_rssi_ug", lambda d: (d["N"], d["M"], 2)),
+    ("i", "scratch_rssi_uu", lambda d: (d["N"], d["N"], 2)),
     ("i", "live_uavs", lambda d: ()),
     ("i", "nfz_violations", lambda d: ()),
     ("i", "episode_length", lambda d: ()),
@@ -84,6 +89,8 @@ _REGIONS = [
     ("f", "energy_mah", lambda d: ()),
     ("f", "p_los", lambda d: ()),
     ("f", "altitude_m", lambda d: ()),
+    ("f", "sinr_db", lambda d: ()),
+    ("f", "interference_limited", lambda d: ()),
     ("f", "power_out", lambda d: (d["N"],)),
     ("f", "p_ug", lambda d: (d["N"], d["M"])),
     ("f", "p_uu", lambda d: (d["N"], d["N"])),
@@ -155,7 +162,9 @@ class Layout:
         vals = {**self.dims, "OBS_NFZ": c.obs_nfz, "MODE": NFZ_MODES.index(c.nfz_mode),
                 "MAX_STEPS": c.max_steps, "SPAWN_TRIES": c.spawn_tries,
                 "K_LO": lo, "K_HI": hi, "CHANNEL": CHANNELS.index(c.channel),
-                "ALT_MODE": ALTITUDE_MODES.index(c.altitude_mode), "W": self.num_worlds}
+                "ALT_MODE": ALTITUDE_MODES.index(c.altitude_mode),
+                "INTERFERENCE": INTERFERENCES.index(c.interference), "N_CHANNELS": c.n_channels,
+                "W": self.num_worlds}
         for name in REGION_NAMES:
             vals[f"OFF_{name.upper()}"] = self.regions[name][1]
         for name, seg in obs_segments(c).items():
@@ -167,5 +176,6 @@ class Layout:
     def float_params(self) -> np.ndarray:
         c = self.config
         a2g = c.a2g
-        derived = [20.0 * math.log10(c.freq_ghz) + FSPL_KM_GHZ_DB] + [a2g[n] for n in A2G_FIELDS]
+        derived = ([20.0 * math.log10(c.freq_ghz) + FSPL_KM_GHZ_DB] + [a2g[n] for n in A2G_FIELDS]
+                   + [10.0 ** (c.noise_dbm / 10.0)])
         return np.array([float(getattr(c, n)) for n in FP_FIELDS] + derived, dtype=np.float64)

@@ -1,42 +1,59 @@
 """Links between UAVs and GPs, and the relay graph they form (model-notes "One step", 5-6).
 
-Taichi twins of `link_probs_ug`, `link_probs_uu` and `relay_connectivity` in
+Taichi twins of `link_probs_ug`, `link_probs_uu`, `interference_mw` and `relay_connectivity` in
 `tirelay/reference_parts.py`. Per-world scratch and outputs live in the env's buffers.
 """
 
 from tirelay import rng as R
 from tirelay.kernels.layout import FP
-from tirelay.kernels.physics import DEG_PER_RAD, fspl_db, fspl_rayleigh_db, link_prob, los_probability, shadowing_db
-from tirelay.kernels.regions import ALT_ACTION, fpv, CHANNEL_A2G, INF, I_ALT_MODE, I_CHANNEL, I_M, I_N, O, f32, u8
+from tirelay.kernels.physics import (DEG_PER_RAD, fspl_db, fspl_rayleigh_db, link_prob, los_probability,
+                                     received_mw, shadowing_db, sinr_db, sinr_factor)
+from tirelay.kernels.regions import (ALT_ACTION, CHANNEL_A2G, COCHANNEL, INF, I_ALT_MODE, I_CHANNEL, I_INTERFERENCE, I_M,
+                                     I_N, I_N_CHANNELS, O, f32, fpv, load_f64, store_f64, u8)
 from tirelay.kernels.rng import draw_bits, normal, uniform
 from tirelay.kernels.runtime import ti
 
 
 @ti.func
+def interference_mw(is_: ti.template(), o_rssi, n_rx, o_act, tx, rx, skip, ip: ti.template()) -> ti.f64:
+    """Interference at receiver rx of the link tx -> rx (docs/model.md §14): the received power
+    of every live UAV w != tx on tx's channel, in mW; w != skip too (a UAV receiver's own
+    signal). o_rssi: the world's (N, n_rx) RSSI scratch, float64 pairs."""
+    N, nc = ip[I_N], ip[I_N_CHANNELS]
+    total = 0.0
+    for v in range(N):
+        if v != tx and v != skip and is_[o_act + v] == 1 and v % nc == tx % nc:
+            total += received_mw(load_f64(is_, o_rssi + 2 * (v * n_rx + rx)))
+    return total
+
+
+@ti.func
 def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template()):
-    """UAV-GP links. Returns (r_dist, r_comm, coverage, mean P_LoS over the live UAVs' links)."""
+    """UAV-GP links: every link's RSSI first (kept in scratch), then every probability from
+    them (with the SINR factor under interference). Returns (r_dist, r_comm, coverage, mean
+    P_LoS, mean SINR dB, interference-limited fraction), the means over the live UAVs' links."""
     N, M = ip[I_N], ip[I_M]
     area, alt = fpv(fp, FP["area_m"]), fpv(fp, FP["uav_altitude_m"])
     a2g, alt_ctl = ip[I_CHANNEL] == CHANNEL_A2G, ip[I_ALT_MODE] == ALT_ACTION
+    cochannel = ip[I_INTERFERENCE] == COCHANNEL
     los_a, los_b = fpv(fp, FP["los_a"]), fpv(fp, FP["los_b"])
     eta_los, eta_nlos = fpv(fp, FP["eta_los_db"]), fpv(fp, FP["eta_nlos_db"])
     sigma_los, sigma_nlos = fpv(fp, FP["sigma_los_db"]), fpv(fp, FP["sigma_nlos_db"])
     o_alt = ip[O["uav_alt"]] + w * N
     fspl_c, sigma, g_ant = fpv(fp, FP["fspl_const_db"]), fpv(fp, FP["sigma_ag_db"]), fpv(fp, FP["g_ant_db"])
     th, sc, thr = fpv(fp, FP["rssi_th_dbm"]), fpv(fp, FP["rssi_scale_db"]), fpv(fp, FP["link_threshold"])
+    noise, sinr_th, sinr_sc = fpv(fp, FP["noise_mw"]), fpv(fp, FP["sinr_th_db"]), fpv(fp, FP["sinr_scale_db"])
     o_pos, o_gp = ip[O["uav_pos"]] + w * N * 2, ip[O["gp_pos"]] + w * M * 2
     o_act = ip[O["scratch_active"]] + w * N
+    o_rssi = ip[O["scratch_rssi_ug"]] + w * N * M * 2
     n_active = 0
     for i in range(N):
         n_active += is_[o_act + i]
-    dist_sum, comm_sum, n_covered, p_los_sum = 0.0, 0.0, 0, 0.0
-    for j in range(M):
+    dist_sum, p_los_sum = 0.0, 0.0
+    for j in range(M):  # the losses
         gx, gy = fs[o_gp + 2 * j], fs[o_gp + 2 * j + 1]
-        best_p, min_h = 0.0, INF
-        covered = 0
+        min_h = INF
         for i in range(N):
-            p = 0.0
-            est = 0
             los = 0
             if is_[o_act + i] == 1:
                 alt_i = alt
@@ -62,62 +79,108 @@ def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.templ
                     p_los_sum += 1.0
                     loss = (fspl_rayleigh_db(d2, fspl_c, key, R.S_FADE_AG, item)
                             + shadowing_db(key, R.S_SHADOW_AG, item, sigma))
-                rssi = fs[ip[O["power_dbm"]] + w * N + i] + g_ant - loss
+                store_f64(is_, o_rssi + 2 * item, fs[ip[O["power_dbm"]] + w * N + i] + g_ant - loss)
+                min_h = ti.min(min_h, h)
+            bo[ip[O["los_ug"]] + (w * N + i) * M + j] = u8(los)
+        dist_sum += min_h
+    comm_sum, n_covered, sinr_sum, n_limited = 0.0, 0, 0.0, 0
+    for j in range(M):  # the probabilities, from the losses
+        best_p = 0.0
+        covered = 0
+        for i in range(N):
+            p = 0.0
+            est = 0
+            if is_[o_act + i] == 1:
+                rssi = load_f64(is_, o_rssi + 2 * (i * M + j))
                 p = link_prob(rssi, th, sc)
+                if cochannel:  # docs/model.md §14
+                    s = sinr_db(rssi, interference_mw(is_, o_rssi, M, o_act, i, j, -1, ip), noise)
+                    factor = sinr_factor(s, sinr_th, sinr_sc)
+                    sinr_sum += s
+                    if factor < p:
+                        n_limited += 1
+                    p *= factor
                 if p >= thr:
                     est = 1
                     covered = 1
                 best_p = ti.max(best_p, p)
-                min_h = ti.min(min_h, h)
             fo[ip[O["p_ug"]] + (w * N + i) * M + j] = f32(p)
             bo[ip[O["link_ug"]] + (w * N + i) * M + j] = u8(est)
-            bo[ip[O["los_ug"]] + (w * N + i) * M + j] = u8(los)
         bo[ip[O["covered"]] + w * M + j] = u8(covered)
         n_covered += covered
-        dist_sum += min_h
         comm_sum += best_p
-    r_dist, r_comm, mean_p_los = 0.0, 0.0, 0.0
+    r_dist, r_comm, mean_p_los, mean_sinr, limited = 0.0, 0.0, 0.0, 0.0, 0.0
     if n_active > 0:
         d_safe, d_max = fpv(fp, FP["d_safe_ag_m"]), fpv(fp, FP["d_max_ag_m"])
         r_dist = ti.min(ti.max((d_max - dist_sum / M) / (d_max - d_safe), 0.0), 1.0)
         r_comm = comm_sum / M
         mean_p_los = p_los_sum / (n_active * M)
-    return r_dist, r_comm, ti.cast(n_covered, ti.f64) / M, mean_p_los
+        mean_sinr = sinr_sum / (n_active * M)
+        limited = ti.cast(n_limited, ti.f64) / (n_active * M)
+    return r_dist, r_comm, ti.cast(n_covered, ti.f64) / M, mean_p_los, mean_sinr, limited
+
+
+@ti.func
+def uu_directed_prob(is_: ti.template(), o_rssi, o_act, tx, rx, fp: ti.template(), ip: ti.template()) -> ti.f64:
+    """Probability of the direction tx -> rx from the RSSI scratch (with its SINR factor under interference)."""
+    N = ip[I_N]
+    rssi = load_f64(is_, o_rssi + 2 * (tx * N + rx))
+    p = link_prob(rssi, fpv(fp, FP["rssi_th_dbm"]), fpv(fp, FP["rssi_scale_db"]))
+    if ip[I_INTERFERENCE] == COCHANNEL:  # docs/model.md §14
+        s = sinr_db(rssi, interference_mw(is_, o_rssi, N, o_act, tx, rx, rx, ip), fpv(fp, FP["noise_mw"]))
+        p *= sinr_factor(s, fpv(fp, FP["sinr_th_db"]), fpv(fp, FP["sinr_scale_db"]))
+    return p
+
+
+@ti.func
+def uav_distance_m(fs: ti.template(), fp: ti.template(), ip: ti.template(), w, i, j) -> ti.f64:
+    """Distance (m) between UAVs i and j: horizontal, 3-D with altitude control (docs/model.md §13)."""
+    N = ip[I_N]
+    o_pos = ip[O["uav_pos"]] + w * N * 2
+    dx = ti.cast(fs[o_pos + 2 * i], ti.f64) - fs[o_pos + 2 * j]
+    dy = ti.cast(fs[o_pos + 2 * i + 1], ti.f64) - fs[o_pos + 2 * j + 1]
+    h = ti.sqrt(dx * dx + dy * dy) * fpv(fp, FP["area_m"])
+    if ip[I_ALT_MODE] == ALT_ACTION:
+        o_alt = ip[O["uav_alt"]] + w * N
+        dz = ti.cast(fs[o_alt + i], ti.f64) - fs[o_alt + j]
+        h = ti.sqrt(h * h + dz * dz)
+    return h
 
 
 @ti.func
 def air_air_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: ti.template(), fp: ti.template(), ip: ti.template()) -> ti.f64:
-    """UAV-UAV links (weaker direction counts). Returns r_uav."""
+    """UAV-UAV links: every direction's RSSI first (kept in scratch), then the pair
+    probabilities (the weaker direction counts). Returns r_uav."""
     N = ip[I_N]
-    area, fspl_c, sigma, g_ant = fpv(fp, FP["area_m"]), fpv(fp, FP["fspl_const_db"]), fpv(fp, FP["sigma_aa_db"]), fpv(fp, FP["g_ant_db"])
-    th, sc, thr = fpv(fp, FP["rssi_th_dbm"]), fpv(fp, FP["rssi_scale_db"]), fpv(fp, FP["link_threshold"])
+    fspl_c, sigma, g_ant = fpv(fp, FP["fspl_const_db"]), fpv(fp, FP["sigma_aa_db"]), fpv(fp, FP["g_ant_db"])
+    thr = fpv(fp, FP["link_threshold"])
     d_safe, d_max = fpv(fp, FP["d_safe_uu_m"]), fpv(fp, FP["d_max_uu_m"])
-    o_pos, o_act, o_pow = ip[O["uav_pos"]] + w * N * 2, ip[O["scratch_active"]] + w * N, ip[O["power_dbm"]] + w * N
-    alt_ctl, o_alt = ip[I_ALT_MODE] == ALT_ACTION, ip[O["uav_alt"]] + w * N
+    o_act, o_pow = ip[O["scratch_active"]] + w * N, ip[O["power_dbm"]] + w * N
     o_p, o_l = ip[O["p_uu"]] + w * N * N, ip[O["link_uu"]] + w * N * N
+    o_rssi = ip[O["scratch_rssi_uu"]] + w * N * N * 2
     for a in range(N * N):
         fo[o_p + a] = f32(0.0)
         bo[o_l + a] = u8(0)
-    pair_sum = 0.0
-    n_pairs = 0
-    for i in range(N):
+    for i in range(N):  # the losses
         for j in range(i + 1, N):
             if is_[o_act + i] == 1 and is_[o_act + j] == 1:
-                dx = ti.cast(fs[o_pos + 2 * i], ti.f64) - fs[o_pos + 2 * j]
-                dy = ti.cast(fs[o_pos + 2 * i + 1], ti.f64) - fs[o_pos + 2 * j + 1]
-                h = ti.sqrt(dx * dx + dy * dy) * area
-                if alt_ctl:  # 3-D distance (docs/model.md §13)
-                    dz = ti.cast(fs[o_alt + i], ti.f64) - fs[o_alt + j]
-                    h = ti.sqrt(h * h + dz * dz)
-                d = ti.max(h, 1.0)
+                d = ti.max(uav_distance_m(fs, fp, ip, w, i, j), 1.0)
                 ij, ji = i * N + j, j * N + i
-                rssi_ij = fs[o_pow + i] + g_ant - (
+                store_f64(is_, o_rssi + 2 * ij, fs[o_pow + i] + g_ant - (
                     fspl_rayleigh_db(d * d, fspl_c, key, R.S_FADE_AA, ij)
-                    + shadowing_db(key, R.S_SHADOW_AA, ij, sigma))
-                rssi_ji = fs[o_pow + j] + g_ant - (
+                    + shadowing_db(key, R.S_SHADOW_AA, ij, sigma)))
+                store_f64(is_, o_rssi + 2 * ji, fs[o_pow + j] + g_ant - (
                     fspl_rayleigh_db(d * d, fspl_c, key, R.S_FADE_AA, ji)
-                    + shadowing_db(key, R.S_SHADOW_AA, ji, sigma))
-                p = ti.min(link_prob(rssi_ij, th, sc), link_prob(rssi_ji, th, sc))
+                    + shadowing_db(key, R.S_SHADOW_AA, ji, sigma)))
+    pair_sum = 0.0
+    n_pairs = 0
+    for i in range(N):  # the pair probabilities, from the losses
+        for j in range(i + 1, N):
+            if is_[o_act + i] == 1 and is_[o_act + j] == 1:
+                h = uav_distance_m(fs, fp, ip, w, i, j)
+                ij, ji = i * N + j, j * N + i
+                p = ti.min(uu_directed_prob(is_, o_rssi, o_act, i, j, fp, ip),
+                           uu_directed_prob(is_, o_rssi, o_act, j, i, fp, ip))
                 fo[o_p + ij] = f32(p)
                 fo[o_p + ji] = f32(p)
                 if p >= thr:

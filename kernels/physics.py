@@ -45,3 +45,21 @@ def fspl_db(d2_m2, fspl_const_db) -> ti.f64:
 def los_probability(theta_deg, a, b) -> ti.f64:
     """Al-Hourani's P_LoS = 1 / (1 + a exp(-b (theta - a))), theta the elevation in degrees (docs/model.md §13)."""
     return 1.0 / (1.0 + a * ti.exp(-b * (theta_deg - a)))
+
+
+@ti.func
+def received_mw(rssi_dbm) -> ti.f64:
+    """Received power in mW of a link with RSSI rssi_dbm (docs/model.md §14)."""
+    return 10.0 ** (rssi_dbm / 10.0)
+
+
+@ti.func
+def sinr_db(rssi_dbm, interference_mw, noise_mw) -> ti.f64:
+    """10 log10(R / (N_0 + I)), written RSSI - 10 log10(N_0 + I)."""
+    return rssi_dbm - 10.0 * log10(noise_mw + interference_mw)
+
+
+@ti.func
+def sinr_factor(sinr, sinr_th_db, sinr_scale_db) -> ti.f64:
+    """Logistic SINR factor of a link probability, 0.5 at the threshold SINR."""
+    return 1.0 / (1.0 + ti.exp(-(sinr - sinr_th_db) / sinr_scale_db))

@@ -9,9 +9,9 @@ serves every config.
 from tirelay import rng as R
 from tirelay.kernels.layout import FP, IP
 from tirelay.kernels.links import air_air_links, air_ground_links, relay_connectivity
-from tirelay.kernels.regions import (ALT_ACTION, I_A, I_ALT_MODE, I_C, I_D, I_DS, I_K, I_K_HI, I_K_LO, I_M,
-                                     I_MAX_STEPS, I_MODE, I_N, I_OBS_NFZ, I_TRIES, INF, MODE_BLOCK, MODE_DESTROY,
-                                     OBS_AT, STATE_AT, O, f32, fpv, u8)
+from tirelay.kernels.regions import (ALT_ACTION, COCHANNEL, I_A, I_ALT_MODE, I_C, I_D, I_DS, I_INTERFERENCE, I_K,
+                                     I_K_HI, I_K_LO, I_M, I_MAX_STEPS, I_MODE, I_N, I_N_CHANNELS, I_OBS_NFZ, I_TRIES,
+                                     INF, MODE_BLOCK, MODE_DESTROY, OBS_AT, STATE_AT, O, f32, fpv, u8)
 from tirelay.kernels.rng import TWO_PI, draw_bits, uniform, world_key
 from tirelay.kernels.runtime import ti
 from tirelay.spec import (ACC_ALTITUDE, ACC_CONNECTIVITY, ACC_COVERAGE, ACC_ENERGY, ACC_NFZ, ACC_P_LOS, ACC_RETURN,
@@ -101,6 +101,8 @@ def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.temp
     n_slots = ip[I_OBS_NFZ]
     alt_ctl, o_alt = ip[I_ALT_MODE] == ALT_ACTION, ip[O["uav_alt"]] + w * N
     alt_lo, alt_span = fpv(fp, FP["alt_min_m"]), fpv(fp, FP["alt_max_m"]) - fpv(fp, FP["alt_min_m"])
+    cochannel, nc = ip[I_INTERFERENCE] == COCHANNEL, ip[I_N_CHANNELS]
+    o_pow = ip[O["power_dbm"]] + w * N
     for i in range(N):
         ob = ip[O["obs"]] + (w * N + i) * D
         if bo[o_alive + i] == 0:
@@ -111,10 +113,12 @@ def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.temp
             fo[ob + ip[OBS_AT["own_pos"]]] = x
             fo[ob + ip[OBS_AT["own_pos"]] + 1] = y
             fo[ob + ip[OBS_AT["own_battery"]]] = f32(fs[ip[O["battery_mah"]] + w * N + i] / cap)
-            fo[ob + ip[OBS_AT["own_power"]]] = f32((fs[ip[O["power_dbm"]] + w * N + i] - p_lo) / (p_hi - p_lo))
+            fo[ob + ip[OBS_AT["own_power"]]] = f32((fs[o_pow + i] - p_lo) / (p_hi - p_lo))
             fo[ob + ip[OBS_AT["time"]]] = t_frac
             if alt_ctl:
                 fo[ob + ip[OBS_AT["own_alt"]]] = f32((ti.cast(fs[o_alt + i], ti.f64) - alt_lo) / alt_span)
+            if cochannel:  # docs/model.md §14
+                fo[ob + ip[OBS_AT["own_channel"]]] = f32(ti.cast(i % nc, ti.f64) / nc)
             o_rel, o_seen = ob + ip[OBS_AT["gp_rel"]], ob + ip[OBS_AT["gp_covered"]]
             for j in range(M):
                 fo[o_rel + 2 * j] = fs[o_gp + 2 * j] - x
@@ -130,6 +134,9 @@ def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.temp
                     if alt_ctl:
                         dz = ti.cast(fs[o_alt + k], ti.f64) - fs[o_alt + i]
                         fo[ob + ip[OBS_AT["uav_rel_alt"]] + slot] = f32(dz / alt_span)
+                    if cochannel:
+                        fo[ob + ip[OBS_AT["uav_power"]] + slot] = f32((fs[o_pow + k] - p_lo) / (p_hi - p_lo))
+                        fo[ob + ip[OBS_AT["uav_same_channel"]] + slot] = f32(1.0 if k % nc == i % nc else 0.0)
                     slot += 1
             base = ob + ip[OBS_AT["nfz"]]
             for k in range(n_zones):
@@ -172,6 +179,10 @@ def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.temp
     for k in range(K):
         fo[so + ip[STATE_AT["nfz_present"]] + k] = f32(1.0 if k < n_zones else 0.0)
     fo[so + ip[STATE_AT["time"]]] = t_frac
+    if cochannel:
+        for i in range(N):
+            fo[so + ip[STATE_AT["uav_power"]] + i] = f32((fs[o_pow + i] - p_lo) / (p_hi - p_lo))
+            fo[so + ip[STATE_AT["uav_channel"]] + i] = f32(ti.cast(i % nc, ti.f64) / nc)
 
 
 @ti.func
@@ -313,12 +324,13 @@ def step_world(w, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: 
 
     n_alive0, n_inside, n_hover, energy, altitude = 0, 0, 0, 0.0, 0.0
     r_dist, r_comm, coverage, p_los, r_uav, conn, r_explore = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    sinr, limited = 0.0, 0.0
     if ti.static(phases & PH_MOVE):
         n_alive0, n_inside, n_hover, energy, altitude = move_uavs(w, fs, is_, fo, bo, fp, ip, n_zones)
     if ti.static(phases & PH_GPS):
         move_gps(w, key, fs, fp, ip)
     if ti.static(phases & PH_AIR_GROUND):
-        r_dist, r_comm, coverage, p_los = air_ground_links(w, key, fs, is_, fo, bo, fp, ip)
+        r_dist, r_comm, coverage, p_los, sinr, limited = air_ground_links(w, key, fs, is_, fo, bo, fp, ip)
     if ti.static(phases & PH_AIR_AIR):
         r_uav = air_air_links(w, key, fs, is_, fo, bo, fp, ip)
     if ti.static(phases & PH_CONNECTIVITY):
@@ -371,6 +383,8 @@ def step_world(w, fs: ti.template(), is_: ti.template(), fo: ti.template(), bo: 
     fo[ip[O["energy_mah"]] + w] = f32(energy)
     fo[ip[O["altitude_m"]] + w] = f32(altitude)
     fo[ip[O["p_los"]] + w] = f32(p_los)
+    fo[ip[O["sinr_db"]] + w] = f32(sinr)
+    fo[ip[O["interference_limited"]] + w] = f32(limited)
     is_[ip[O["live_uavs"]] + w] = live
     is_[ip[O["nfz_violations"]] + w] = n_inside
     o_acc = ip[O["acc"]] + w * N_ACC

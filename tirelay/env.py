@@ -21,7 +21,8 @@ SERIAL_BELOW = 32
 TORCH_PARALLEL_GRAIN = 32768
 
 _INFO_REGIONS = (*TERM_NAMES, "coverage", "connectivity", "energy_mah", "altitude_m", "live_uavs",
-                 "nfz_violations", "p_ug", "p_uu", "link_ug", "link_uu", "p_los", "los_ug", "covered", "done",
+                 "nfz_violations", "p_ug", "p_uu", "link_ug", "link_uu", "p_los", "los_ug", "sinr_db",
+                 "interference_limited", "covered", "done",
                  *FINAL_KEYS)
 
 
