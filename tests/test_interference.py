@@ -267,3 +267,13 @@ def test_interference_is_off_by_default_and_set_from_the_command_line():
         "none", 1, -94.0, 0.0, 2.0)
     on = cfg.with_overrides(["interference=cochannel", "n_channels=4"])
     assert on.cochannel and on.n_channels == 4
+
+
+def test_the_docs_layout_tables_with_interference_are_the_specs():
+    from pathlib import Path
+
+    from tirelay.spec import layout_table
+
+    notes = (Path(__file__).resolve().parents[1] / "docs" / "model-notes.md").read_text()
+    cfg = RelayConfig(interference="cochannel")
+    assert layout_table(obs_segments(cfg)) in notes and layout_table(state_segments(cfg)) in notes
