@@ -82,6 +82,13 @@ def test_with_the_air_to_ground_channel_and_altitude_matches(changes):
     lockstep(RelayConfig(interference="cochannel", max_steps=30, **changes), worlds=4, steps=35, seed=3)
 
 
+@pytest.mark.slow
+def test_sixteen_uavs_on_three_channels_with_everything_on_match():
+    cfg = RelayConfig(interference="cochannel", n_uavs=16, n_ground=20, n_channels=3, nfz_mode="destroy",
+                      n_nfz=(0, 6), channel="a2g", altitude_mode="action", battery_mah=800.0, max_steps=40)
+    lockstep(cfg, worlds=6, steps=60, seed=9)
+
+
 # ------------------------------------------------------------------ the formulas
 
 
