@@ -132,12 +132,37 @@ _PAD = 80
 _MAX_INDEX = 2**31 - 1
 
 
+# The layout's versions: what each one added, so that an env state saved under an earlier one
+# (a checkpoint's `RelayEnv.state_dict`) still loads, region by region (`RelayEnv.load_state_dict`).
+LAYOUT_VERSION = 2
+ADDED_IN_VERSION = {
+    2: {  # MODEL §14, co-channel interference (2026-12-22)
+        "ip": {"INTERFERENCE", "N_CHANNELS"},
+        "fp": {"noise_dbm", "sinr_th_db", "sinr_scale_db", "noise_mw"},
+        "regions": {"scratch_rssi_ug", "scratch_rssi_uu", "sinr_db", "interference_limited"},
+        "segments": {"own_channel", "uav_power", "uav_same_channel", "uav_channel"},
+    },
+}
+
+
+def _missing_in(version: int) -> dict[str, set[str]]:
+    """The names a layout of `version` lacks against the current one."""
+    out: dict[str, set[str]] = {"ip": set(), "fp": set(), "regions": set(), "segments": set()}
+    for v, added in ADDED_IN_VERSION.items():
+        if v > version:
+            for kind, names in added.items():
+                out[kind] |= names
+    return out
+
+
 @dataclass
 class Layout:
-    """Offsets of every region for one config and batch size `num_worlds`."""
+    """Offsets of every region for one config and batch size `num_worlds` (under layout `version`:
+    only the current one runs; earlier ones place the regions of saved states)."""
 
     config: RelayConfig
     num_worlds: int
+    version: int = LAYOUT_VERSION
     sizes: dict[str, int] = field(default_factory=dict)  # buffer -> total elements
     regions: dict[str, tuple[str, int, tuple[int, ...]]] = field(default_factory=dict)
 
@@ -145,9 +170,16 @@ class Layout:
         c, W = self.config, self.num_worlds
         self.dims = {"N": c.n_uavs, "A": c.act_dim, "M": c.n_ground, "K": c.k_max, "C": c.explore_cells,
                      "D": c.obs_dim, "DS": c.state_dim}
+        missing = _missing_in(self.version)
+        ip_slots = len([n for n in IP_NAMES if n not in missing["ip"]
+                        and n.split("_AT_", 1)[-1].lower() not in missing["segments"]
+                        and (not n.startswith("OFF_") or n[4:].lower() not in missing["regions"])])
+        fp_slots = len([n for n in FP if n not in missing["fp"]])
         # the int parameter block opens buffer i, then the float64 parameters as int32 pairs
-        self.sizes = {"f": 0, "i": IP_SLOTS + 2 * len(FP) + _PAD, "b": 0}
+        self.sizes = {"f": 0, "i": ip_slots + 2 * fp_slots + _PAD, "b": 0}
         for buf, name, shape_fn in _REGIONS:
+            if name in missing["regions"]:
+                continue
             shape = tuple(shape_fn(self.dims))
             self.regions[name] = (buf, self.sizes[buf], shape)
             self.sizes[buf] += (W * math.prod(shape) if shape else W) + _PAD

@@ -151,3 +151,27 @@ def test_the_profiling_step_with_every_phase_is_the_step_and_a_phase_left_out_is
     assert torch.equal(b.obs, before)  # observations not written
     a.step(acts)
     assert not torch.equal(a.obs, before)
+
+
+def test_an_env_state_saved_under_the_layout_before_interference_loads_and_steps_on():
+    from tirelay.env import region_view
+    from tirelay.kernels.layout import Layout
+
+    cfg = RelayConfig(max_steps=20)
+    env = RelayEnv(cfg, 6, seed=4)
+    acts = torch.zeros(6, cfg.n_uavs, 3)
+    acts[..., 0], acts[..., 2] = 0.05, 33.0
+    for _ in range(7):
+        env.step(acts)
+    old = Layout(cfg, 6, version=1)  # the state as a checkpoint from before MODEL §14 holds it
+    saved = {b: torch.zeros(n, dtype=env._buf[b].dtype) for b, n in old.sizes.items()}
+    for name in old.regions:
+        region_view(old, saved, name).copy_(env.world_regions()[name])
+    assert {b: t.numel() for b, t in saved.items()} != {b: t.numel() for b, t in env._buf.items()}
+    fresh = RelayEnv(cfg, 6, seed=99)
+    fresh.load_state_dict({f"buf_{b}": t for b, t in saved.items()})
+    for _ in range(20):  # across the reset too
+        a, b = env.step(acts), fresh.step(acts)
+        assert torch.equal(a.obs, b.obs) and torch.equal(a.reward, b.reward)
+    with pytest.raises(ValueError, match="env state does not fit this env"):
+        fresh.load_state_dict({f"buf_{b}": t[:-1] for b, t in saved.items()})

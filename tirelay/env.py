@@ -216,7 +216,17 @@ class RelayEnv:
         return {f"buf_{k}": v.clone() for k, v in self._buf.items()}  # seeds, counters included
 
     def load_state_dict(self, state: dict[str, torch.Tensor]) -> None:
-        """Restore `state_dict()` of an env with the same config and number of worlds."""
+        """Restore `state_dict()` of an env with the same config and number of worlds (saved under this
+        layout or an earlier one: a checkpoint from before a model extension still resumes)."""
+        saved = {k: state.get(f"buf_{k}") for k in self._buf}
+        if not all(s is not None and s.shape == v.shape and s.dtype == v.dtype for s, v in zip(saved.values(),
+                                                                                                self._buf.values())):
+            old = self._earlier_layout(saved)
+            if old is not None:
+                for name, view in self._views.items():  # the regions it lacks stay as this env has them
+                    if name in old.regions:
+                        view.copy_(region_view(old, saved, name))
+                return
         for k, v in self._buf.items():
             saved = state.get(f"buf_{k}")
             if saved is None or saved.shape != v.shape or saved.dtype != v.dtype:
@@ -225,6 +235,15 @@ class RelayEnv:
                                  f"expected {tuple(v.shape)}")
         for k, v in self._buf.items():
             v.copy_(state[f"buf_{k}"])
+
+    def _earlier_layout(self, saved: dict[str, torch.Tensor | None]) -> Layout | None:
+        """The earlier layout version whose buffer sizes `saved` has, if any."""
+        for version in range(self.layout.version - 1, 0, -1):
+            old = Layout(self.config, self.num_worlds, version)
+            if all(s is not None and s.dim() == 1 and s.numel() == old.sizes[k] and s.dtype == self._buf[k].dtype
+                   for k, s in saved.items()):
+                return old
+        return None
 
     @property
     def action_low(self) -> torch.Tensor:
