@@ -1,13 +1,15 @@
-"""A newcomer's mistakes cost one line and under a second: misspelt and missing flags, bad
+"""A newcomer's mistakes cost one line, found before torch and Taichi load: misspelt and missing flags, bad
 configs, run folders and checkpoint paths, budgets below one iteration; eval acts
 deterministically unless told otherwise and shows only the metrics its model has."""
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
-import time
+import tempfile
+from pathlib import Path
 
 import pytest
 
@@ -17,28 +19,27 @@ SMALL = ["--set", "n_uavs=2", "--set", "n_ground=3", "--set", "max_steps=10"]
 TINY = ["--worlds", "8", "--rollout-steps", "5", "--epochs", "1", "--hidden", "8", "--no-progress"]
 
 
-def run_cli(*argv: str) -> tuple[subprocess.CompletedProcess, float]:
-    """`tirelay ARGV` in a fresh interpreter and its wall time (the best of two: the machine is shared)."""
-    best = None
-    for _ in range(2):
-        t0 = time.perf_counter()
-        res = subprocess.run([sys.executable, "-m", "tirelay.cli", *argv], capture_output=True, text=True, timeout=120)
-        dt = time.perf_counter() - t0
-        best = (res, dt) if best is None or dt < best[1] else best
-        if dt < 1.0:
-            break
-    return best
+def run_cli(*argv: str) -> subprocess.CompletedProcess:
+    """`tirelay ARGV` in a fresh interpreter where importing torch or Taichi fails loudly: an error
+    that comes out as its one line was found before either loaded (so in well under a second, with
+    no timing in the test)."""
+    blocker = Path(tempfile.mkdtemp(prefix="no-heavy-imports-"))
+    for module in ("torch", "taichi"):
+        (blocker / module).mkdir()
+        (blocker / module / "__init__.py").write_text(f"raise ImportError('{module} was imported')\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(blocker), os.environ.get("PYTHONPATH", "")])}
+    return subprocess.run([sys.executable, "-m", "tirelay.cli", *argv], capture_output=True, text=True, timeout=120,
+                          env=env)
 
 
 def assert_one_line_fast(argv: list[str], *needles: str) -> str:
-    res, seconds = run_cli(*argv)
+    res = run_cli(*argv)
     lines = res.stderr.strip().splitlines()
     assert res.returncode == 2, res.stderr
     assert len(lines) == 1, res.stderr
-    assert "loading torch" not in res.stderr and "Traceback" not in res.stderr
+    assert "was imported" not in res.stderr and "Traceback" not in res.stderr
     for needle in needles:
         assert needle in lines[0], lines[0]
-    assert seconds < 1.0, f"{seconds:.2f} s for {argv}"
     return lines[0]
 
 
@@ -108,12 +109,12 @@ def test_a_budget_that_is_no_whole_number_of_iterations_says_what_it_runs(tmp_pa
 
 # ------------------------------------------------------------------ help
 def test_train_help_shows_the_everyday_flags_and_points_to_help_all():
-    res, _ = run_cli("train", "--help")
+    res = run_cli("train", "--help")
     assert res.returncode == 0
     assert "--steps" in res.stdout and "--help-all" in res.stdout
     assert "  --lanes-in" not in res.stdout and "  --tanh" not in res.stdout
     assert len(res.stdout.splitlines()) < 150
-    full, _ = run_cli("train", "--help-all")
+    full = run_cli("train", "--help-all")
     assert full.returncode == 0 and "  --lanes-in" in full.stdout and "  --tanh" in full.stdout
 
 
