@@ -30,3 +30,13 @@ def place(env: ReferenceEnv, w: int, uav_xy=None, zones=None) -> None:
         env._nfz[w] = 0.0
         env._nfz[w, : len(zones)] = zones
         env._nfz_count[w] = len(zones)
+
+
+def still_world(cfg, uav_xy, gp_xy, seed: int = 0) -> ReferenceEnv:
+    """One reference world with hand-placed UAVs and GPs that do not move, no zones."""
+    env = ReferenceEnv(cfg, 1, seed=seed)
+    place(env, 0, uav_xy=uav_xy, zones=np.zeros((0, 3)))
+    env._gp_pos[0] = np.asarray(gp_xy, np.float32)
+    env._gp_vel[0] = 0.0
+    env._gp_speed[0] = 0.0
+    return env

@@ -11,7 +11,7 @@ import re
 import numpy as np
 import pytest
 import torch
-from reference_helpers import place
+from reference_helpers import place, still_world
 
 from tirelay import rng
 from tirelay.config import RelayConfig
@@ -24,15 +24,6 @@ from tirelay.spec import obs_segments, state_segments
 PAPER = {"suburban": (4.88, 0.43, 0.1, 21.0), "urban": (9.61, 0.16, 1.0, 20.0),
          "dense_urban": (12.08, 0.11, 1.6, 23.0), "highrise": (27.23, 0.08, 2.3, 34.0)}
 
-
-def still_world(cfg: RelayConfig, uav_xy, gp_xy, seed: int = 0) -> ReferenceEnv:
-    """One reference world with hand-placed UAVs and GPs that do not move."""
-    env = ReferenceEnv(cfg, 1, seed=seed)
-    place(env, 0, uav_xy=uav_xy, zones=np.zeros((0, 3)))
-    env._gp_pos[0] = np.asarray(gp_xy, np.float32)
-    env._gp_vel[0] = 0.0
-    env._gp_speed[0] = 0.0
-    return env
 
 
 def actions(cfg: RelayConfig, power_dbm: float = 30.0, a_z: float | None = None) -> torch.Tensor:

@@ -11,14 +11,14 @@ import math
 import numpy as np
 import pytest
 import torch
-from reference_helpers import place
+from reference_helpers import still_world
 from test_kernels_match_reference import lockstep
 
 from tirelay import rng
 from tirelay.config import RelayConfig
 from tirelay.env import RelayEnv
 from tirelay.reference import ReferenceEnv
-from tirelay.reference_parts import fspl_db, link_prob, link_probs_ug, link_probs_uu, uav_distances_m
+from tirelay.reference_parts import fspl_db, link_probs_ug, link_probs_uu, uav_distances_m
 from tirelay.spec import obs_segments, state_segments
 from tirelay.types import INFO_DOC
 
@@ -28,15 +28,6 @@ NOISE_MW = 10.0 ** (-94.0 / 10.0)
 def sigmoid(x: float) -> float:
     return 1.0 / (1.0 + math.exp(-x))
 
-
-def still_world(cfg: RelayConfig, uav_xy, gp_xy, seed: int = 0) -> ReferenceEnv:
-    """One reference world with hand-placed UAVs and GPs that do not move, no zones."""
-    env = ReferenceEnv(cfg, 1, seed=seed)
-    place(env, 0, uav_xy=uav_xy, zones=np.zeros((0, 3)))
-    env._gp_pos[0] = np.asarray(gp_xy, np.float32)
-    env._gp_vel[0] = 0.0
-    env._gp_speed[0] = 0.0
-    return env
 
 
 def hover(cfg: RelayConfig, powers) -> torch.Tensor:
