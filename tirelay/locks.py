@@ -108,6 +108,14 @@ def holder(folder: str | Path) -> int | None:
         os.close(fd)
 
 
+def refuse_if_held(folder: str | Path) -> None:
+    """Raise FolderHeld when another process holds `folder` (a check before any work: the command
+    that goes on still takes the lock itself with `hold`)."""
+    pid = holder(folder)
+    if pid is not None and pid != os.getpid():
+        raise FolderHeld(Path(folder), pid, _read_holder(lock_path(folder))[1] if pid else "")
+
+
 def _read_holder(path: Path) -> tuple[int, str]:
     """(PID, what it does) from a held lock file; the holder writes them just after taking it."""
     for _ in range(10):

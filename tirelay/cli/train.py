@@ -166,8 +166,12 @@ def _check_train(args, names: set[str]):
         return None
     if out.exists() and not out.is_dir():
         raise NotADirectoryError(f"--out {out} is a file; give a folder for the run")
-    if out.exists() and any(out.iterdir()):
-        held = ", ".join(sorted(p.name for p in out.iterdir())[:5])
+    from tirelay import locks
+
+    locks.refuse_if_held(out)  # another process's run: say whose, not just "not empty"
+    others = sorted(p.name for p in out.iterdir() if p.name != locks.LOCK_NAME) if out.exists() else []
+    if others:  # a lock file alone is what a run stopped before its first write leaves
+        held = ", ".join(others[:5])
         raise ValueError(f"run folder {out} is not empty (holds {held}); pass --resume to continue that run, "
                          "or choose another --out")
     env_cfg, table = load_run_config(args, train_ok=True)  # [train] of --config, then --set train fields
