@@ -136,7 +136,7 @@ _MAX_INDEX = 2**31 - 1
 # (a checkpoint's `RelayEnv.state_dict`) still loads, region by region (`RelayEnv.load_state_dict`).
 LAYOUT_VERSION = 2
 ADDED_IN_VERSION = {
-    2: {  # MODEL §14, co-channel interference (2026-12-22)
+    2: {  # docs/model.md §14, co-channel interference (2026-12-22)
         "ip": {"INTERFERENCE", "N_CHANNELS"},
         "fp": {"noise_dbm", "sinr_th_db", "sinr_scale_db", "noise_mw"},
         "regions": {"scratch_rssi_ug", "scratch_rssi_uu", "sinr_db", "interference_limited"},

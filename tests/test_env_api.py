@@ -163,7 +163,7 @@ def test_an_env_state_saved_under_the_layout_before_interference_loads_and_steps
     acts[..., 0], acts[..., 2] = 0.05, 33.0
     for _ in range(7):
         env.step(acts)
-    old = Layout(cfg, 6, version=1)  # the state as a checkpoint from before MODEL §14 holds it
+    old = Layout(cfg, 6, version=1)  # the state as a checkpoint from before docs/model.md §14 holds it
     saved = {b: torch.zeros(n, dtype=env._buf[b].dtype) for b, n in old.sizes.items()}
     for name in old.regions:
         region_view(old, saved, name).copy_(env.world_regions()[name])
