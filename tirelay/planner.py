@@ -102,6 +102,7 @@ class PlannerPolicy:
         if self.sim is None or self.sim.num_worlds != s.candidates * W * s.futures:
             self.sim = RelayEnv(self.config, s.candidates * W * s.futures, seed=[0] * s.candidates, arch=env.arch)
             self.src = torch.arange(W).repeat_interleave(s.futures).repeat(s.candidates)
+            self.dst = torch.arange(self.sim.num_worlds)
             self.mean = torch.zeros(W, self.config.n_uavs, self.config.act_dim)
         return self.sim
 
@@ -110,9 +111,7 @@ class PlannerPolicy:
         s = self.settings
         K, W = shifts.shape[:2]
         sim = self.sim
-        # every candidate of a world gets the same futures: the same seed in each k block
-        sim.reset(seed=[int(mix32((self.seed * 1_000_003 + self.calls) & 0xFFFFFFFF)[0])] * K)
-        sim.copy_worlds(self.src, torch.arange(sim.num_worlds), from_env=env)
+        sim.copy_worlds(self.src, self.dst, from_env=env)  # the clones keep the identities __call__ drew
         shift = shifts[:, :, None].expand(K, W, s.futures, *shifts.shape[2:]).reshape(sim.num_worlds, *shifts.shape[2:])
         ret = torch.zeros(sim.num_worlds)
         live = torch.ones(sim.num_worlds)
@@ -125,7 +124,10 @@ class PlannerPolicy:
 
     def __call__(self, env) -> torch.Tensor:
         s = self.settings
-        self._planning_env(env)
+        sim = self._planning_env(env)
+        # this step's futures, the same for every candidate of a world: one seed in each k block (the
+        # iterations below score on these identities; each copy keeps them)
+        sim.reset(seed=[int(mix32((self.seed * 1_000_003 + self.calls) & 0xFFFFFFFF)[0])] * s.candidates)
         W, N, A = env.num_worlds, self.config.n_uavs, self.config.act_dim
         new_episode = env.t.detach().cpu() == 0
         mean = torch.where(new_episode[:, None, None], torch.zeros_like(self.mean), self.mean)
@@ -143,10 +145,10 @@ class PlannerPolicy:
             elite = shifts.gather(0, top[..., None, None].expand(n_elite, W, N, A))
             mean = elite.mean(0)
             std = torch.maximum(elite.std(0, unbiased=False), 0.1 * self.std0) if n_elite > 1 else std
-            k_best = score.argmax(0)
-            better = score[k_best, torch.arange(W)] > best_score
+            top_score, k_best = score.max(0)
+            better = top_score > best_score
             best = torch.where(better[:, None, None], shifts[k_best, torch.arange(W)], best)
-            best_score = torch.maximum(best_score, score[k_best, torch.arange(W)])
+            best_score = torch.maximum(best_score, top_score)
         self.mean = best
         self.calls += 1
         return self.heuristic(env, shift=best)
