@@ -25,7 +25,7 @@ from tirelay.spec import FSPL_KM_GHZ_DB, N_ACC, N_TERMS, obs_segments, state_seg
 # ---- int parameter slots -------------------------------------------------
 _IP_NAMES = [
     "N", "M", "K", "C", "D", "DS", "OBS_NFZ", "MODE", "MAX_STEPS", "SPAWN_TRIES",
-    "K_LO", "K_HI", "A", "CHANNEL", "ALT_MODE", "INTERFERENCE", "N_CHANNELS", "OBS_VISITS",
+    "K_LO", "K_HI", "A", "CHANNEL", "ALT_MODE", "INTERFERENCE", "N_CHANNELS",
 ]
 # float parameter slots (order = RelayConfig field names)
 FP_FIELDS = [
@@ -134,17 +134,13 @@ _MAX_INDEX = 2**31 - 1
 
 # The layout's versions: what each one added, so that an env state saved under an earlier one
 # (a checkpoint's `RelayEnv.state_dict`) still loads, region by region (`RelayEnv.load_state_dict`).
-LAYOUT_VERSION = 3
+LAYOUT_VERSION = 2
 ADDED_IN_VERSION = {
     2: {  # docs/model.md §14, co-channel interference (2026-12-22)
         "ip": {"INTERFERENCE", "N_CHANNELS"},
         "fp": {"noise_dbm", "sinr_th_db", "sinr_scale_db", "noise_mw"},
         "regions": {"scratch_rssi_ug", "scratch_rssi_uu", "sinr_db", "interference_limited"},
         "segments": {"own_channel", "uav_power", "uav_same_channel", "uav_channel"},
-    },
-    3: {  # the visit map in the observation (obs_visits, docs/model.md §9)
-        "ip": {"OBS_VISITS"},
-        "segments": {"visits"},
     },
 }
 
@@ -200,7 +196,7 @@ class Layout:
                 "K_LO": lo, "K_HI": hi, "CHANNEL": CHANNELS.index(c.channel),
                 "ALT_MODE": ALTITUDE_MODES.index(c.altitude_mode),
                 "INTERFERENCE": INTERFERENCES.index(c.interference), "N_CHANNELS": c.n_channels,
-                "OBS_VISITS": c.obs_visits, "W": self.num_worlds}
+                "W": self.num_worlds}
         for name in REGION_NAMES:
             vals[f"OFF_{name.upper()}"] = self.regions[name][1]
         for name, seg in obs_segments(c).items():

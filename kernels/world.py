@@ -10,8 +10,7 @@ from tirelay import rng as R
 from tirelay.kernels.layout import FP, IP
 from tirelay.kernels.links import air_air_links, air_ground_links, relay_connectivity
 from tirelay.kernels.regions import (ALT_ACTION, COCHANNEL, I_A, I_ALT_MODE, I_C, I_D, I_DS, I_INTERFERENCE, I_K,
-                                     I_K_HI, I_K_LO, I_M, I_MAX_STEPS, I_MODE, I_N, I_N_CHANNELS, I_OBS_NFZ, I_OBS_VISITS,
-                                     I_TRIES,
+                                     I_K_HI, I_K_LO, I_M, I_MAX_STEPS, I_MODE, I_N, I_N_CHANNELS, I_OBS_NFZ, I_TRIES,
                                      INF, MODE_BLOCK, MODE_DESTROY, OBS_AT, STATE_AT, O, f32, fpv, u8)
 from tirelay.kernels.rng import TWO_PI, draw_bits, uniform, world_key
 from tirelay.kernels.runtime import ti
@@ -162,8 +161,6 @@ def write_obs_state(w, fresh, fs: ti.template(), is_: ti.template(), fo: ti.temp
                 else:
                     for e in range(4):
                         fo[base + 4 * s + e] = f32(0.0)
-            if ip[I_OBS_VISITS] > 0:
-                write_visits(w, ob, x, y, is_, fo, ip)
     so = ip[O["state"]] + w * DS
     for a in range(2 * N):
         fo[so + ip[STATE_AT["uav_pos"]] + a] = fs[o_pos + a]
@@ -302,24 +299,6 @@ def explore_reward(w, fs: ti.template(), is_: ti.template(), ip: ti.template()) 
         if is_[o_act + i] == 1:
             total += 1.0 / ti.sqrt(ti.cast(is_[o_ex + cell_of(fs[o_pos + 2 * i], fs[o_pos + 2 * i + 1], C)], ti.f64))
     return total / N
-
-
-@ti.func
-def write_visits(w, ob, x, y, is_: ti.template(), fo: ti.template(), ip: ti.template()):
-    """The visit map of a UAV at (x, y): 1/sqrt(1 + count) of the (2R+1)^2 cells around its own, x-major, 0 off
-    the map (docs/model.md §9, obs_visits = R)."""
-    R, C = ip[I_OBS_VISITS], ip[I_C]
-    o_ex, o_v = ip[O["explore"]] + w * C * C, ob + ip[OBS_AT["visits"]]
-    cx = ti.min(ti.cast(ti.floor(ti.cast(x, ti.f64) * C), ti.i32), C - 1)
-    cy = ti.min(ti.cast(ti.floor(ti.cast(y, ti.f64) * C), ti.i32), C - 1)
-    side = 2 * R + 1
-    for a in range(side):
-        for b in range(side):
-            gx, gy = cx + a - R, cy + b - R
-            v = ti.cast(0.0, ti.f64)
-            if gx >= 0 and gx < C and gy >= 0 and gy < C:
-                v = 1.0 / ti.sqrt(ti.cast(is_[o_ex + gx * C + gy], ti.f64) + 1.0)
-            fo[o_v + a * side + b] = f32(v)
 
 
 @ti.func

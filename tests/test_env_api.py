@@ -153,8 +153,7 @@ def test_the_profiling_step_with_every_phase_is_the_step_and_a_phase_left_out_is
     assert not torch.equal(a.obs, before)
 
 
-@pytest.mark.parametrize("version", [1, 2])  # before docs/model.md §14; before the visit map (obs_visits)
-def test_an_env_state_saved_under_an_earlier_layout_loads_and_steps_on(version):
+def test_an_env_state_saved_under_the_layout_before_interference_loads_and_steps_on():
     from tirelay.env import region_view
     from tirelay.kernels.layout import Layout
 
@@ -164,7 +163,7 @@ def test_an_env_state_saved_under_an_earlier_layout_loads_and_steps_on(version):
     acts[..., 0], acts[..., 2] = 0.05, 33.0
     for _ in range(7):
         env.step(acts)
-    old = Layout(cfg, 6, version=version)  # the state as a checkpoint from then holds it
+    old = Layout(cfg, 6, version=1)  # the state as a checkpoint from before docs/model.md §14 holds it
     saved = {b: torch.zeros(n, dtype=env._buf[b].dtype) for b, n in old.sizes.items()}
     for name in old.regions:
         region_view(old, saved, name).copy_(env.world_regions()[name])

@@ -122,7 +122,7 @@ def test_random_configs_match(case):
         channel=r.choice(["fspl", "a2g"]), environment=r.choice(["suburban", "urban", "dense_urban", "highrise"]),
         altitude_mode=r.choice(["fixed", "action"]), los_b=r.uniform(0.05, 0.5), eta_nlos_db=r.uniform(10, 40),
         alt_min_m=r.uniform(0, 100), alt_max_m=r.uniform(160, 800), climb_max_m=r.uniform(5, 100),
-        k_climb_mah_per_m=r.uniform(0, 0.1), obs_visits=r.randint(0, 3),
+        k_climb_mah_per_m=r.uniform(0, 0.1),
     )
     lockstep(cfg, worlds=5, steps=40, seed=case, action_seed=case)
 

@@ -79,7 +79,6 @@ MAX_UAVS = 16
 MAX_GROUND = 64
 MAX_NFZ = 32
 MAX_OBS_NFZ = 8
-MAX_OBS_VISITS = 3
 MAX_EXPLORE_CELLS = 64
 MAX_STEPS_LIMIT = 1_000_000
 
@@ -246,10 +245,6 @@ class RelayConfig:
     # --- observations (docs/model.md §9) ---
     obs_nfz: int = 4
     """Nearest NFZs in each UAV's observation (0..8)."""
-    obs_visits: int = 0
-    """Radius R of a visit map in each UAV's observation (0..3; 0: none, the paper's observation): the
-    (2R+1)^2 explore cells around its own, each 1/sqrt(1 + visits), what the next visit there pays
-    (docs/model.md §9). A memory, not a new sensor: every UAV position is in every observation."""
 
     def __post_init__(self) -> None:
         # Normalise n_nfz from TOML lists / CLI strings to int or (lo, hi).
@@ -290,8 +285,7 @@ class RelayConfig:
         n, m = self.n_uavs, self.n_ground
         alt = n if self.altitude_control else 0  # own altitude + the others' relative altitudes
         chan = 1 + 2 * (n - 1) if self.cochannel else 0  # own channel + the others' powers and same-channel flags
-        visits = (2 * self.obs_visits + 1) ** 2 if self.obs_visits else 0
-        return 5 + 3 * m + 3 * (n - 1) + 4 * self.obs_nfz + alt + chan + visits
+        return 5 + 3 * m + 3 * (n - 1) + 4 * self.obs_nfz + alt + chan
 
     @property
     def state_dim(self) -> int:
@@ -347,7 +341,6 @@ class RelayConfig:
         int_in("max_steps", 1, MAX_STEPS_LIMIT)
         int_in("explore_cells", 1, MAX_EXPLORE_CELLS)
         int_in("obs_nfz", 0, MAX_OBS_NFZ)
-        int_in("obs_visits", 0, MAX_OBS_VISITS)
         int_in("spawn_tries", 1, 64)
         lo, hi = self.nfz_range
         need(0 <= lo, f"n_nfz must be >= 0, got {self.n_nfz}")

@@ -381,7 +381,7 @@ class ReferenceEnv:
         """(N, obs_dim) float32 observations of world w's current state."""
         args = (_f64(self._uav_pos[w]), _f64(self._uav_alt[w]), _f64(self._battery[w]), _f64(self._power[w]), self._alive[w],
                 int(self._t[w]), _f64(self._gp_pos[w]), self._covered[w],
-                _f64(self._nfz[w, : self._nfz_count[w]]), self._explore[w])
+                _f64(self._nfz[w, : self._nfz_count[w]]))
         return np.stack([observation(self.config, i, *args) for i in range(self.config.n_uavs)])
 
     def _state(self, w: int) -> np.ndarray:

@@ -283,10 +283,9 @@ def altitude_fraction(cfg: RelayConfig, alt_m: np.ndarray) -> np.ndarray:
 
 def observation(cfg: RelayConfig, i: int, uav_xy: np.ndarray, uav_alt: np.ndarray, battery: np.ndarray,
                 power_dbm: np.ndarray, alive: np.ndarray, t: int, gp_xy: np.ndarray,
-                covered: np.ndarray, zones: np.ndarray, explore: np.ndarray | None = None) -> np.ndarray:
+                covered: np.ndarray, zones: np.ndarray) -> np.ndarray:
     """UAV i's observation (obs_dim,) float32; zeros if it is dead. zones: (K, 3) present;
-    uav_alt: (N,) stored altitudes (m), read with altitude control only; explore: (C, C) the
-    world's visit counts, read with obs_visits > 0."""
+    uav_alt: (N,) stored altitudes (m), read with altitude control only."""
     if not alive[i]:
         return np.zeros(cfg.obs_dim, dtype=np.float32)
     p = uav_xy[i]
@@ -309,21 +308,7 @@ def observation(cfg: RelayConfig, i: int, uav_xy: np.ndarray, uav_alt: np.ndarra
         "uav_alive": alive[others],
         "uav_power": power_fraction(cfg, power_dbm[others]) if cfg.cochannel else [],
         "uav_same_channel": uav_channels(cfg)[others] == uav_channels(cfg)[i] if cfg.cochannel else [],
-        "nfz": slots,
-        "visits": visit_map(cfg, p, explore) if cfg.obs_visits else []})
-
-
-def visit_map(cfg: RelayConfig, p: np.ndarray, explore: np.ndarray) -> np.ndarray:
-    """((2R+1)^2,) 1/sqrt(1 + count) of the explore cells around position p's, x-major, 0 off the map."""
-    R, C = cfg.obs_visits, cfg.explore_cells
-    row, col = explore_cell(p[None, :], C)
-    out = np.zeros((2 * R + 1, 2 * R + 1))
-    for a in range(2 * R + 1):
-        for b in range(2 * R + 1):
-            gx, gy = int(row[0]) + a - R, int(col[0]) + b - R
-            if 0 <= gx < C and 0 <= gy < C:
-                out[a, b] = 1.0 / np.sqrt(float(explore[gx, gy]) + 1.0)
-    return out
+        "nfz": slots})
 
 
 def _by_segment(segments, values: dict) -> np.ndarray:

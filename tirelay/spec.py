@@ -90,8 +90,6 @@ def obs_segments(cfg: RelayConfig) -> dict[str, Segment]:
         ("uav_power", chan * (n - 1), 1, "other UAVs' last powers, normalised as own_power (interference='cochannel')"),
         ("uav_same_channel", chan * (n - 1), 1, "1 where the other UAV shares own channel (interference='cochannel')"),
         ("nfz", cfg.obs_nfz, 4, "nearest zones by edge distance: centre minus own (2), radius, present flag"),
-        ("visits", (2 * cfg.obs_visits + 1) ** 2 if cfg.obs_visits else 0, 1,
-         "1/sqrt(1 + visits) of the explore cells around own, x-major (dx, dy = -R..R), 0 off the map (obs_visits = R)"),
     ])
 
 

@@ -8,14 +8,13 @@ nearest live UAV to, the power a link of that length needs (free-space budget + 
 margin, normalised to the power range), the edge distance of each zone.
 
 Entities (leading dims `...` are anything, e.g. (P, B)):
-    own  (..., 12 + a + v) position, battery, last power, (altitude), time; centroid (dx, dy) of the GPs
+    own  (..., 12 + a)     position, battery, last power, (altitude), time; centroid (dx, dy) of the GPs
                            this UAV is nearest to, their share, its distance, the power the farthest of
-                           them needs; the swarm's centre (dx, dy; self included); (the visit map)
+                           them needs; the swarm's centre (dx, dy; self included)
     gp   (..., M, 6)       dx, dy, covered, distance, nearest flag, power needed
     uav  (..., N-1, 5 + a) dx, dy, alive, distance, power needed, (relative altitude)     mask: alive
     nfz  (..., Z, 6)       dx, dy, radius, present, edge distance, inside    mask: present
-a = 1 with altitude_mode="action" (the altitude segments of the layout), else 0; v = (2R+1)^2 with
-obs_visits = R (the observation's visit map, as it is), else 0; distances are
+a = 1 with altitude_mode="action" (the altitude segments of the layout), else 0; distances are
 horizontal, the powers needed use the UAVs' altitudes. `widths` holds each entity's width.
 """
 
@@ -77,9 +76,7 @@ class ObsFeatures(_Features):
     def __init__(self, kind: str, cfg: RelayConfig) -> None:
         super().__init__(kind, cfg, obs_segments)
         n, m, z = cfg.n_uavs, cfg.n_ground, cfg.obs_nfz
-        self.visits = self.seg["visits"].count  # the visit map (obs_visits), passed through at the end of own
-        self.widths = {"own": OWN_WIDTH + self.alt + self.visits, "gp": GP_WIDTH, "uav": UAV_WIDTH + self.alt,
-                       "nfz": NFZ_WIDTH}
+        self.widths = {"own": OWN_WIDTH + self.alt, "gp": GP_WIDTH, "uav": UAV_WIDTH + self.alt, "nfz": NFZ_WIDTH}
         w = self.widths
         self.dim = cfg.obs_dim if kind == "raw" else w["own"] + m * w["gp"] + (n - 1) * w["uav"] + z * w["nfz"]
 
@@ -117,7 +114,7 @@ class ObsFeatures(_Features):
         far_need = (need_gp * nearest).amax(-1, keepdim=True)
         swarm = (uav_rel * alive[..., None]).sum(-2) / (1.0 + alive.sum(-1, keepdim=True))
         own = torch.cat([own, centroid, served / max(1, gp_rel.shape[-2]), centroid.norm(dim=-1, keepdim=True),
-                         far_need, swarm, obs[..., s["visits"].slice]], -1)
+                         far_need, swarm], -1)
         present = zones[..., 3]
         edge = (zones[..., :2].norm(dim=-1) - zones[..., 2]) * present
         nfz = torch.cat([zones, edge[..., None], ((edge < 0) & (present > 0.5)).to(obs.dtype)[..., None]], -1)
