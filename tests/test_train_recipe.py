@@ -192,3 +192,23 @@ def test_the_orbit_turns_meaning_to_stay_into_the_heuristics_orbit_and_leaves_re
     res = env.step(out)
     assert float(res.info["p_hover"][:2].max()) == 0.0  # the orbit pays no hover penalty
     assert float(env.step(act).info["p_hover"][:2].min()) == 1.0  # staying still does
+
+
+@pytest.mark.parametrize("orbit", [False, True])
+def test_dagger_rounds_act_through_the_policys_action_map(monkeypatch, orbit):
+    """A DAgger round plays the clone as training and evaluation run it: with --orbit an untrained
+    actor's near-zero moves become the orbit's steps, so no UAV hovers."""
+    import tirelay.train.learners.pretrain as pre
+
+    moves = []
+
+    class Recording(RelayEnv):
+        def step(self, actions):
+            moves.append(actions[..., :2].norm(dim=-1).clone())
+            return super().step(actions)
+
+    monkeypatch.setattr(pre, "RelayEnv", Recording)
+    learner = MAPPO(ENV, TrainConfig(**BASE, features="rich", pretrain="heuristic", pretrain_worlds=4, orbit=orbit))
+    pre.labelled_rollout(learner, 1, pre.make_teacher(learner, 1))
+    step = torch.stack(moves) * ENV.uav_speed_scale  # map units flown per step
+    assert bool((step > ENV.hover_eps).all()) == orbit

@@ -73,7 +73,7 @@ def labelled_rollout(learner, round_: int, teacher) -> dict[str, torch.Tensor]:
         act[:, :, t] = ((a - amap.low) / amap.span * 2.0 - 1.0).clamp(-1.0, 1.0).view(S, W, N, A).transpose(1, 2)
         if round_ > 0:
             u = actor.mean(o.reshape(actor.pop, -1, D)).view(S, N, W, A).clamp(-1.0, 1.0)
-            a = amap.box(u).transpose(1, 2).reshape(S * W, N, A)
+            a = amap(u.transpose(1, 2).reshape(S * W, N, A), env.obs.view(S * W, N, D), env)  # orbit, shield
         res = env.step(a)
         reward[:, t] = res.reward.view(S, W)
         done[:, t] = res.info["done"].view(S, W)
