@@ -114,6 +114,8 @@ _REGIONS = [
     ("b", "link_uu", lambda d: (d["N"], d["N"])),
     ("b", "los_ug", lambda d: (d["N"], d["M"])),
     ("b", "covered", lambda d: (d["M"],)),
+    ("b", "limited_ug", lambda d: (d["N"], d["M"])),
+    ("b", "limited_uu", lambda d: (d["N"], d["N"])),
 ]
 REGION_NAMES = [r[1] for r in _REGIONS]
 # Where each observation / state segment starts (tirelay.spec): the kernels write through these.
@@ -134,7 +136,7 @@ _MAX_INDEX = 2**31 - 1
 
 # The layout's versions: what each one added, so that an env state saved under an earlier one
 # (a checkpoint's `RelayEnv.state_dict`) still loads, region by region (`RelayEnv.load_state_dict`).
-LAYOUT_VERSION = 2
+LAYOUT_VERSION = 3
 ADDED_IN_VERSION = {
     2: {  # docs/model.md §14, co-channel interference (2026-12-22)
         "ip": {"INTERFERENCE", "N_CHANNELS"},
@@ -142,6 +144,7 @@ ADDED_IN_VERSION = {
         "regions": {"scratch_rssi_ug", "scratch_rssi_uu", "sinr_db", "interference_limited"},
         "segments": {"own_channel", "uav_power", "uav_same_channel", "uav_channel"},
     },
+    3: {"regions": {"limited_ug", "limited_uu"}},  # §14's per-link flags, for the renderer (2026-12-22)
 }
 
 

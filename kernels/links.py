@@ -90,6 +90,7 @@ def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.templ
         for i in range(N):
             p = 0.0
             est = 0
+            limited = 0
             if is_[o_act + i] == 1:
                 rssi = load_f64(is_, o_rssi + 2 * (i * M + j))
                 p = link_prob(rssi, th, sc)
@@ -99,6 +100,7 @@ def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.templ
                     sinr_sum += s
                     if factor < p:
                         n_limited += 1
+                        limited = 1
                     p *= factor
                 if p >= thr:
                     est = 1
@@ -106,6 +108,7 @@ def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.templ
                 best_p = ti.max(best_p, p)
             fo[ip[O["p_ug"]] + (w * N + i) * M + j] = f32(p)
             bo[ip[O["link_ug"]] + (w * N + i) * M + j] = u8(est)
+            bo[ip[O["limited_ug"]] + (w * N + i) * M + j] = u8(limited)
         bo[ip[O["covered"]] + w * M + j] = u8(covered)
         n_covered += covered
         comm_sum += best_p
@@ -121,15 +124,20 @@ def air_ground_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.templ
 
 
 @ti.func
-def uu_directed_prob(is_: ti.template(), o_rssi, o_act, tx, rx, fp: ti.template(), ip: ti.template()) -> ti.f64:
-    """Probability of the direction tx -> rx from the RSSI scratch (with its SINR factor under interference)."""
+def uu_direction(is_: ti.template(), o_rssi, o_act, tx, rx, fp: ti.template(), ip: ti.template()):
+    """(probability, limited) of the direction tx -> rx from the RSSI scratch: the probability with
+    its SINR factor under interference, limited 1 where that factor is below the sensitivity factor."""
     N = ip[I_N]
     rssi = load_f64(is_, o_rssi + 2 * (tx * N + rx))
     p = link_prob(rssi, fpv(fp, FP["rssi_th_dbm"]), fpv(fp, FP["rssi_scale_db"]))
+    limited = 0
     if ip[I_INTERFERENCE] == COCHANNEL:  # docs/model.md §14
         s = sinr_db(rssi, interference_mw(is_, o_rssi, N, o_act, tx, rx, rx, ip), fpv(fp, FP["noise_mw"]))
-        p *= sinr_factor(s, fpv(fp, FP["sinr_th_db"]), fpv(fp, FP["sinr_scale_db"]))
-    return p
+        factor = sinr_factor(s, fpv(fp, FP["sinr_th_db"]), fpv(fp, FP["sinr_scale_db"]))
+        if factor < p:
+            limited = 1
+        p *= factor
+    return p, limited
 
 
 @ti.func
@@ -157,10 +165,12 @@ def air_air_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.template
     d_safe, d_max = fpv(fp, FP["d_safe_uu_m"]), fpv(fp, FP["d_max_uu_m"])
     o_act, o_pow = ip[O["scratch_active"]] + w * N, ip[O["power_dbm"]] + w * N
     o_p, o_l = ip[O["p_uu"]] + w * N * N, ip[O["link_uu"]] + w * N * N
+    o_lim = ip[O["limited_uu"]] + w * N * N
     o_rssi = ip[O["scratch_rssi_uu"]] + w * N * N * 2
     for a in range(N * N):
         fo[o_p + a] = f32(0.0)
         bo[o_l + a] = u8(0)
+        bo[o_lim + a] = u8(0)
     for i in range(N):  # the losses
         for j in range(i + 1, N):
             if is_[o_act + i] == 1 and is_[o_act + j] == 1:
@@ -179,10 +189,14 @@ def air_air_links(w, key, fs: ti.template(), is_: ti.template(), fo: ti.template
             if is_[o_act + i] == 1 and is_[o_act + j] == 1:
                 h = uav_distance_m(fs, fp, ip, w, i, j)
                 ij, ji = i * N + j, j * N + i
-                p = ti.min(uu_directed_prob(is_, o_rssi, o_act, i, j, fp, ip),
-                           uu_directed_prob(is_, o_rssi, o_act, j, i, fp, ip))
+                p_ij, limited_ij = uu_direction(is_, o_rssi, o_act, i, j, fp, ip)
+                p_ji, limited_ji = uu_direction(is_, o_rssi, o_act, j, i, fp, ip)
+                p = ti.min(p_ij, p_ji)
+                limited = limited_ij if p_ij <= p_ji else limited_ji  # the weaker direction's
                 fo[o_p + ij] = f32(p)
                 fo[o_p + ji] = f32(p)
+                bo[o_lim + ij] = u8(limited)
+                bo[o_lim + ji] = u8(limited)
                 if p >= thr:
                     bo[o_l + ij] = u8(1)
                     bo[o_l + ji] = u8(1)

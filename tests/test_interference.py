@@ -136,7 +136,7 @@ def test_a_channel_per_uav_leaves_noise_alone_the_interference_free_probability_
         rssi_uu = hand_rssi_uu(none, key, uav_xy, power)
         directed = np.vectorize(lambda r: sigmoid((r + 75.0) / 4.0) * sigmoid((r + 94.0) / 2.0))(rssi_uu)
         want_uu = np.where(np.eye(n, dtype=bool), 0.0, np.minimum(directed, directed.T))
-        np.testing.assert_allclose(link_probs_uu(alone, key, d_uu, power, active), want_uu, rtol=1e-12, atol=1e-300)
+        np.testing.assert_allclose(link_probs_uu(alone, key, d_uu, power, active).p, want_uu, rtol=1e-12, atol=1e-300)
 
 
 def test_the_sinr_matches_a_hand_computation_on_a_hand_built_geometry():

@@ -22,7 +22,7 @@ TORCH_PARALLEL_GRAIN = 32768
 
 _INFO_REGIONS = (*TERM_NAMES, "coverage", "connectivity", "energy_mah", "altitude_m", "live_uavs",
                  "nfz_violations", "p_ug", "p_uu", "link_ug", "link_uu", "p_los", "los_ug", "sinr_db",
-                 "interference_limited", "covered", "done",
+                 "interference_limited", "limited_ug", "limited_uu", "covered", "done",
                  *FINAL_KEYS)
 
 

@@ -175,7 +175,8 @@ class ReferenceEnv:
             episode_energy_mah=np.zeros(w_all, f32), episode_nfz_violations=np.zeros(w_all, f32),
             altitude_m=np.zeros(w_all, f32), episode_altitude_m=np.zeros(w_all, f32),
             episode_p_los=np.zeros(w_all, f32), sinr_db=np.zeros(w_all, f32),
-            interference_limited=np.zeros(w_all, f32),
+            interference_limited=np.zeros(w_all, f32), limited_ug=np.zeros((w_all, n, m), bool),
+            limited_uu=np.zeros((w_all, n, n), bool),
         )
         assert set(info) == set(INFO_DOC)
         obs = np.zeros((w_all, n, self.obs_dim), f32)
@@ -277,7 +278,8 @@ class ReferenceEnv:
         ground = link_probs_ug(cfg, key, uav_xy, alt_m, power, active, gp_xy)
         p_ug, los_ug, p_los = ground.p, ground.los, ground.p_los
         d_uu = uav_distances_m(cfg, uav_xy, alt_m)
-        p_uu = link_probs_uu(cfg, key, d_uu, power, active)
+        air = link_probs_uu(cfg, key, d_uu, power, active)
+        p_uu = air.p
         link_ug, link_uu = p_ug >= cfg.link_threshold, p_uu >= cfg.link_threshold
         covered = link_ug.any(axis=0)
         coverage = covered.mean()
@@ -331,6 +333,7 @@ class ReferenceEnv:
         info["link_ug"][w], info["link_uu"][w], info["covered"][w] = link_ug, link_uu, covered
         info["los_ug"][w], info["p_los"][w], info["altitude_m"][w] = los_ug, p_los_mean, altitude
         info["sinr_db"][w], info["interference_limited"][w] = sinr_mean, limited
+        info["limited_ug"][w], info["limited_uu"][w] = ground.limited, air.limited
         info["done"][w] = done
         return reward, truncated, done
 

@@ -181,10 +181,16 @@ def uav_distances_m(cfg: RelayConfig, uav_xy: np.ndarray, alt_m: np.ndarray) -> 
     return h_m
 
 
+class AirLinks(NamedTuple):
+    """UAV-UAV pairs, each (N, N), symmetric; 0 (False) on the diagonal and for pairs with an inactive UAV."""
+
+    p: np.ndarray  # pair probability: the weaker direction's (times its SINR factor with interference)
+    limited: np.ndarray  # bool, the weaker direction's SINR factor below its sensitivity factor (interference='cochannel')
+
+
 def link_probs_uu(cfg: RelayConfig, key: np.ndarray, d_uu_m: np.ndarray, power_dbm: np.ndarray,
-                  active: np.ndarray) -> np.ndarray:
-    """(N, N) pair probabilities at distances d_uu_m: the weaker direction; symmetric, 0 on
-    the diagonal and for pairs with an inactive UAV."""
+                  active: np.ndarray) -> AirLinks:
+    """Pair probabilities at distances d_uu_m (see AirLinks): the weaker direction counts."""
     n = len(d_uu_m)
     d_m = np.maximum(d_uu_m, 1.0)
     item = np.arange(n * n).reshape(n, n)  # i * N + j: transmitter i, receiver j
@@ -193,12 +199,17 @@ def link_probs_uu(cfg: RelayConfig, key: np.ndarray, d_uu_m: np.ndarray, power_d
     rssi = rssi_dbm(power_dbm[:, None], cfg.g_ant_db, fspl_db(d_m, cfg.freq_ghz) + shadow + fade)
     p_directed = link_prob(rssi, cfg.rssi_th_dbm, cfg.rssi_scale_db)
     both_active = active[:, None] & active[None, :] & ~np.eye(n, dtype=bool)
+    limited = np.zeros((n, n), dtype=bool)
     if cfg.cochannel:  # the receiver's own transmission is no interference: a zero diagonal
         rssi_off = np.where(np.eye(n, dtype=bool), -np.inf, rssi)
         sinr = sinr_db(rssi, interference_mw(cfg, rssi_off, active), cfg.noise_dbm)
-        p_directed = p_directed * sinr_factor(sinr, cfg.sinr_th_db, cfg.sinr_scale_db)
+        factor = sinr_factor(sinr, cfg.sinr_th_db, cfg.sinr_scale_db)
+        limited = factor < p_directed
+        p_directed = p_directed * factor
     p_pair = np.minimum(p_directed, p_directed.T)
-    return np.where(both_active, p_pair, 0.0)
+    # pair i < j takes the flag of its weaker direction (i -> j on a tie), mirrored to j, i
+    upper = np.triu(np.where(p_directed <= p_directed.T, limited, limited.T), 1)
+    return AirLinks(np.where(both_active, p_pair, 0.0), (upper | upper.T) & both_active)
 
 
 def relay_connectivity(link_ug: np.ndarray, link_uu: np.ndarray) -> float:

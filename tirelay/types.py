@@ -38,6 +38,8 @@ INFO_DOC = {
     "los_ug": "(W, N, M) bool, air-ground links drawn line-of-sight this step (all live links with 'fspl')",
     "sinr_db": "(W,) float32, mean SINR (dB) over the UAV-GP links of live UAVs (interference='cochannel'; else 0)",
     "interference_limited": "(W,) float32, fraction of those links whose SINR factor is below their sensitivity factor",
+    "limited_ug": "(W, N, M) bool, UAV-GP links whose SINR factor is below their sensitivity factor (interference='cochannel')",
+    "limited_uu": "(W, N, N) bool, UAV-UAV pairs whose weaker direction is so limited (symmetric; interference='cochannel')",
     "covered": "(W, M) bool",
     "done": "(W,) bool, the world finished an episode and was reset in this step",
     # valid only where done

@@ -8,7 +8,7 @@ and `live.py` serves the interfaces' render_mode="rgb_array".
 """
 
 _EXPORTS = {"Renderer": "renderer", "uav_colour": "renderer", "DEAD_BGR": "renderer", "LINK_UG_BGR": "renderer",
-            "LINK_UU_BGR": "renderer", "Recorder": "recorder", "FRAME_KEYS": "recorder"}
+            "LINK_UU_BGR": "renderer", "LINK_LIMITED_BGR": "renderer", "Recorder": "recorder", "FRAME_KEYS": "recorder"}
 
 __all__ = sorted(_EXPORTS)
 

@@ -16,9 +16,12 @@ FONT = cv2.FONT_HERSHEY_SIMPLEX
 SHIFT = 4  # sub-pixel drawing: coordinates carry 4 fractional bits
 ONE = 1 << SHIFT
 
-# Colours are BGR. Links follow the paper's Fig. 9: UAV-GP purple, UAV-UAV green.
+# Colours are BGR. Links follow the paper's Fig. 9: UAV-GP purple, UAV-UAV green; a link of either
+# kind that its co-channel neighbours limit (docs/model.md §14: its SINR factor below its
+# sensitivity factor) is orange.
 LINK_UG_BGR = (200, 50, 150)
 LINK_UU_BGR = (50, 165, 30)
+LINK_LIMITED_BGR = (0, 130, 255)
 NFZ_BGR = (40, 40, 215)
 NFZ_FILL_ALPHA = 0.33
 GP_COVERED_BGR = (0, 180, 240)
@@ -65,11 +68,14 @@ def stack_frames(frames, config: RelayConfig) -> dict[str, np.ndarray]:
 
 def with_defaults(arrays: dict[str, np.ndarray], config: RelayConfig) -> dict[str, np.ndarray]:
     """`arrays` plus the keys older recordings lack, as they were then: every UAV at
-    uav_altitude_m, every established link line-of-sight (free space)."""
+    uav_altitude_m, every established link line-of-sight (free space) and none interference-limited."""
     if "uav_alt" not in arrays and "uav_pos" in arrays:
         arrays["uav_alt"] = np.full(arrays["uav_pos"].shape[:3], config.uav_altitude_m, np.float32)
     if "los_ug" not in arrays and "link_ug" in arrays:
         arrays["los_ug"] = np.asarray(arrays["link_ug"], bool).copy()
+    for limited, links in (("limited_ug", "link_ug"), ("limited_uu", "link_uu")):
+        if limited not in arrays and links in arrays:
+            arrays[limited] = np.zeros(np.shape(arrays[links]), bool)
     return arrays
 
 
@@ -91,13 +97,15 @@ ALT_SCALE = (0.7, 1.4)
 
 def legend(config: RelayConfig) -> tuple[tuple[str, str], ...]:
     """The legend's (icon kind, text) entries for what a tile of `config` shows: an
-    altitude entry where the UAVs choose their altitude, and with channel="a2g" the two
-    UAV-GP link styles (LoS solid, NLoS dashed) in place of the one."""
+    altitude entry where the UAVs choose their altitude, with channel="a2g" the two
+    UAV-GP link styles (LoS solid, NLoS dashed) in place of the one, and with
+    interference="cochannel" the colour of interference-limited links."""
     alt = (("alt", f"altitude {config.alt_min_m:g}-{config.alt_max_m:g} m"),) if config.altitude_control else ()
     ug = ((("ug_los", "UAV-GP link, LoS"), ("ug", "UAV-GP link, NLoS")) if config.channel == "a2g"
           else (("ug", "UAV-GP link"),))
+    limited = (("limited", "link, SINR-limited"),) if config.cochannel else ()
     return (("uav", "UAV (heading)"), *alt, ("dead", "dead UAV"), ("gp_cov", "GP covered"), ("gp", "GP not covered"),
-            *ug, ("uu", "UAV-UAV link"), ("nfz", "no-fly zone"), ("bat", "battery, dBm"))
+            *ug, ("uu", "UAV-UAV link"), *limited, ("nfz", "no-fly zone"), ("bat", "battery, dBm"))
 
 
 def altitude_scale(alt_m: np.ndarray, config: RelayConfig) -> np.ndarray:

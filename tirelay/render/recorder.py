@@ -12,8 +12,8 @@ from tirelay.spec import state_segments
 from tirelay.types import StepResult
 
 FRAME_KEYS = ("t", "uav_pos", "uav_alt", "alive", "battery_frac", "power_dbm", "gp_pos", "covered", "p_ug",
-              "p_uu", "link_ug", "link_uu", "los_ug", "nfz", "nfz_count", "explore", "reward", "coverage",
-              "connectivity", "energy_mah", "done")
+              "p_uu", "link_ug", "link_uu", "los_ug", "limited_ug", "limited_uu", "nfz", "nfz_count", "explore",
+              "reward", "coverage", "connectivity", "energy_mah", "done")
 
 
 class Recorder:
@@ -24,8 +24,9 @@ class Recorder:
     shows the world after the step; for a world that finished in that step it shows the
     episode's last state (taken from `final_state`), not the new episode's first.
     `frames[k][name]` is a numpy array with a leading (len(worlds),) axis; `uav_alt` is in
-    metres (uav_altitude_m throughout at fixed altitude), `los_ug` the step's LoS flags
-    (all False in the reset frame, which has no links).
+    metres (uav_altitude_m throughout at fixed altitude), `los_ug` the step's LoS flags and
+    `limited_ug`, `limited_uu` its interference-limited links (all False in the reset frame,
+    which has no links).
     """
 
     def __init__(self, env, worlds: list[int] | None = None) -> None:
@@ -58,7 +59,8 @@ class Recorder:
                          power_dbm=self._pick(info["power_dbm"]), covered=self._pick(info["covered"]),
                          p_ug=self._pick(info["p_ug"]), p_uu=self._pick(info["p_uu"]),
                          link_ug=self._pick(info["link_ug"]), link_uu=self._pick(info["link_uu"]),
-                         los_ug=self._pick(info["los_ug"]), done=done)
+                         los_ug=self._pick(info["los_ug"]), limited_ug=self._pick(info["limited_ug"]),
+                         limited_uu=self._pick(info["limited_uu"]), done=done)
         else:
             n = len(self.worlds)
             frame.update(reward=np.zeros(n, np.float32), coverage=np.zeros(n, np.float32),
@@ -66,7 +68,8 @@ class Recorder:
                          power_dbm=self._pick(env.power_dbm), covered=np.zeros((n, M), bool),
                          p_ug=np.zeros((n, N, M), np.float32), p_uu=np.zeros((n, N, N), np.float32),
                          link_ug=np.zeros((n, N, M), bool), link_uu=np.zeros((n, N, N), bool),
-                         los_ug=np.zeros((n, N, M), bool), done=np.zeros(n, bool))
+                         los_ug=np.zeros((n, N, M), bool), limited_ug=np.zeros((n, N, M), bool),
+                         limited_uu=np.zeros((n, N, N), bool), done=np.zeros(n, bool))
         frame.update(self._unpack_state(state))
         frame["explore"] = self._pick(env.explore)
         if is_step and self.frames:

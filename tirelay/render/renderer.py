@@ -18,7 +18,9 @@ battery bar and the transmit power; established UAV-GP links as purple and UAV-U
 as green dashed lines whose opacity is the link probability; dead UAVs as grey crosses;
 a legend, a visit-count scale and the UAV colours. With altitude_mode="action" a UAV's
 dart grows with its altitude (parts.ALT_SCALE) and its label adds the altitude in metres;
-with channel="a2g" line-of-sight UAV-GP links are solid and NLoS ones dashed.
+with channel="a2g" line-of-sight UAV-GP links are solid and NLoS ones dashed; with
+interference="cochannel" a link its co-channel neighbours limit (its SINR factor below its
+sensitivity factor, docs/model.md §14) is orange, whatever its kind.
 
 Speed: the map background (explore shading with the zones blended in) is kept per world
 and episode and only the cells whose count changed are redrawn; links are drawn as
@@ -37,12 +39,12 @@ import numpy as np
 
 from tirelay.config import RelayConfig
 from tirelay.render.parts import (AA, ALT_SCALE, DEAD_BGR, GP_COVERED_BGR, GP_EDGE_BGR, GP_TRAIL_BGR, HEADER_BG,
-                                  LINK_UG_BGR, LINK_UU_BGR, NFZ_BGR, NFZ_FILL_ALPHA, ONE, PAGE_BG, SHIFT,
+                                  LINK_LIMITED_BGR, LINK_UG_BGR, LINK_UU_BGR, NFZ_BGR, NFZ_FILL_ALPHA, ONE, PAGE_BG, SHIFT,
                                   VISIT_HIGH_BGR, VISIT_LOW_BGR, Derived, TileLayout, altitude_scale, blend_mask,
                                   dart, draw_cross, fixed_point, grid_shape, legend, link_segments,
                                   put_text, stack_frames, text_width, uav_colour)
 
-__all__ = ["Renderer", "DEAD_BGR", "LINK_UG_BGR", "LINK_UU_BGR", "uav_colour"]
+__all__ = ["Renderer", "DEAD_BGR", "LINK_LIMITED_BGR", "LINK_UG_BGR", "LINK_UU_BGR", "uav_colour"]
 
 
 class Renderer:
@@ -191,9 +193,10 @@ class Renderer:
             fill = GP_COVERED_BGR if kind == "gp_cov" else (255, 255, 255)
             cv2.rectangle(img, tuple(fixed_point(c - h)), tuple(fixed_point(c + h)), fill, -1, AA, SHIFT)
             cv2.rectangle(img, tuple(fixed_point(c - h)), tuple(fixed_point(c + h)), GP_EDGE_BGR, 1, AA, SHIFT)
-        elif kind in ("ug", "ug_los", "uu"):
+        elif kind in ("ug", "ug_los", "uu", "limited"):
             segs = link_segments(c - [1.2 * r, 0], c + [1.2 * r, 0], kind == "ug_los", 0.6 * r, 0.4 * r)
-            cv2.polylines(img, list(fixed_point(segs)), False, LINK_UU_BGR if kind == "uu" else LINK_UG_BGR, t, AA, SHIFT)
+            colour = {"uu": LINK_UU_BGR, "limited": LINK_LIMITED_BGR}.get(kind, LINK_UG_BGR)
+            cv2.polylines(img, list(fixed_point(segs)), False, colour, t, AA, SHIFT)
         elif kind == "alt":  # the lowest and the highest UAV's dart, side by side
             for scale, dx in ((ALT_SCALE[0], -0.75), (ALT_SCALE[1], 0.45)):
                 pts = fixed_point(dart(c + [dx * r, 0.15 * r], np.array([0.0, -1.0]), 0.8 * scale * r))
@@ -288,9 +291,14 @@ class Renderer:
         # a solid line for a UAV-GP link in line of sight, only where the channel has NLoS ones
         los_ug = a["los_ug"][k, v] if self.config.channel == "a2g" else np.zeros_like(a["los_ug"][k, v])
         no_los = np.zeros((self.N, self.N), bool)
-        # UAV-UAV links last: fewer, and the relay backbone should not hide under GP links
-        for pairs, probs, solid, ends, colour in ((ug, a["p_ug"][k, v], los_ug, self.gp_px, LINK_UG_BGR),
-                                                 (uu, a["p_uu"][k, v], no_los, self.uav_px, LINK_UU_BGR)):
+        # UAV-UAV links last: fewer, and the relay backbone should not hide under GP links; each kind's
+        # interference-limited links (docs/model.md §14) after its others, in their own colour
+        lim_ug, lim_uu = a["limited_ug"][k, v], a["limited_uu"][k, v]
+        for pairs, probs, solid, ends, colour in (
+                (ug[~lim_ug[tuple(ug.T)]], a["p_ug"][k, v], los_ug, self.gp_px, LINK_UG_BGR),
+                (ug[lim_ug[tuple(ug.T)]], a["p_ug"][k, v], los_ug, self.gp_px, LINK_LIMITED_BGR),
+                (uu[~lim_uu[tuple(uu.T)]], a["p_uu"][k, v], no_los, self.uav_px, LINK_UU_BGR),
+                (uu[lim_uu[tuple(uu.T)]], a["p_uu"][k, v], no_los, self.uav_px, LINK_LIMITED_BGR)):
             if len(pairs) == 0:
                 continue
             mask = np.zeros((m, m), np.uint8)  # alpha of this link kind, blended once
