@@ -176,3 +176,86 @@ def test_set_encoder_config_resolves_a_shared_actor_on_rich_features():
     with pytest.raises(ValueError, match="encoder/features/shield/orbit apply to mixgreedy and mappo"):
         TrainConfig(algo="masac", features="rich")
     assert math.isclose(TrainConfig(algo="mappo", shaping=2).shaping, 2.0)
+
+
+# ------------------------------------------------ co-channel interference (docs/model.md §14)
+CO = CFG.replace(interference="cochannel", n_channels=2)  # UAVs 0 and 2 share channel 0, UAV 1 is alone
+
+
+def hand_sinr_margin(cfg: RelayConfig, power_dbm, tx_xy, gp_xy, interferers) -> torch.Tensor:
+    """(SINR - sinr_th) / 20 dB of the free-space link tx -> gp against `interferers` (list of
+    (power_dbm, xy)), in float64, clipped as the features clip it."""
+    def received_mw(p, xy):
+        d = torch.sqrt(((xy - gp_xy).double().norm(dim=-1) * cfg.area_m) ** 2 + cfg.uav_altitude_m ** 2)
+        fspl = 20 * torch.log10(d / 1000) + 20 * math.log10(cfg.freq_ghz) + 92.45
+        return 10 ** ((p.double() + cfg.g_ant_db - fspl) / 10)
+    noise = 10 ** (cfg.noise_dbm / 10) + sum(received_mw(p, xy) for p, xy in interferers)
+    sinr = 10 * torch.log10(received_mw(power_dbm, tx_xy) / noise)
+    return ((sinr - cfg.sinr_th_db) / 20.0).clamp(-1.5, 1.5)
+
+
+def test_rich_actor_features_carry_the_channel_segments_with_interference():
+    env = stepped_env(CO)
+    f = ObsFeatures("rich", CO)
+    e, seg = f.entities(env.obs), obs_segments(CO)
+    assert f.flat(env.obs).shape[-1] == f.dim
+    assert {k: e[k].shape[-1] for k in ("own", "gp", "uav", "nfz")} == f.widths == {"own": 13, "gp": 7, "uav": 7, "nfz": 6}
+    torch.testing.assert_close(e["own"][..., seg["own_channel"].start], env.obs[..., seg["own_channel"].start])
+    torch.testing.assert_close(e["uav"][..., -2], env.obs[..., seg["uav_power"].slice])
+    torch.testing.assert_close(e["uav"][..., -1], env.obs[..., seg["uav_same_channel"].slice])
+    # UAV 1 has a channel of its own: its flags are 0; UAVs 0 and 2 see each other as co-channel
+    assert not bool(e["uav"][:, 1, :, -1].any())
+    assert bool((e["uav"][:, 0, 1, -1] == 1).all()) and bool((e["uav"][:, 2, 0, -1] == 1).all())
+
+
+def test_the_actor_sinr_margin_is_own_link_against_the_live_co_channel_neighbours():
+    env = stepped_env(CO)
+    e = ObsFeatures("rich", CO).entities(env.obs)
+    power, uav, gp, alive = env.power_dbm, env.uav_pos, env.gp_pos, env.alive
+    for i, k in ((0, 2), (2, 0), (1, None)):
+        for w in range(env.num_worlds):
+            others = [(power[w, k], uav[w, k])] if k is not None and bool(alive[w, k]) else []
+            want = hand_sinr_margin(CO, power[w, i], uav[w, i], gp[w], others)
+            torch.testing.assert_close(e["gp"][w, i, :, -1].double(), want, atol=2e-4, rtol=0)
+
+
+def test_rich_state_features_carry_powers_channels_and_the_nearest_link_sinr():
+    env = stepped_env(CO)
+    sf = StateFeatures("rich", CO)
+    e, seg = sf.entities(env.state), state_segments(CO)
+    assert sf.flat(env.state).shape[-1] == sf.dim
+    assert e["uav"].shape[-1] == sf.widths["uav"] == 8 and e["gp"].shape[-1] == sf.widths["gp"] == 6
+    torch.testing.assert_close(e["uav"][..., -2], env.state[..., seg["uav_power"].slice])
+    torch.testing.assert_close(e["uav"][..., -1], env.state[..., seg["uav_channel"].slice])
+    power, uav, gp, alive = env.power_dbm, env.uav_pos, env.gp_pos, env.alive
+    d = torch.where(alive[:, None, :], torch.cdist(gp, uav), torch.full((1,), 9.0)).argmin(2)  # (W, M)
+    channel = torch.arange(CO.n_uavs) % CO.n_channels
+    for w in range(env.num_worlds):
+        for j in range(CO.n_ground):
+            n = int(d[w, j])
+            others = [(power[w, v], uav[w, v]) for v in range(CO.n_uavs)
+                      if v != n and bool(alive[w, v]) and channel[v] == channel[n]]
+            want = hand_sinr_margin(CO, power[w, n], uav[w, n], gp[w, j:j + 1], others)
+            torch.testing.assert_close(e["gp"][w, j, -1:].double(), want, atol=2e-4, rtol=0)
+    torch.testing.assert_close(sf.flat(env.state)[:, -CO.n_ground:], e["gp"][..., -1])
+
+
+def test_without_interference_the_rich_features_have_no_channel_columns():
+    assert ObsFeatures("rich", CFG).widths == {"own": 12, "gp": 6, "uav": 5, "nfz": 6}
+    assert StateFeatures("rich", CFG).widths == {"ctx": 1, "uav": 6, "gp": 5, "nfz": 4}
+
+
+def test_the_strong_recipe_networks_run_under_interference():
+    env = stepped_env(CO, worlds=4, steps=2)
+    for encoder in ("mlp", "set"):
+        tc = TrainConfig(algo="mappo", features="rich", encoder=encoder, hidden=16, seeds=2)
+        actor, critic = make_actor(2, CO, tc), make_critic(2, 1, CO, tc)
+        for s in range(2):
+            actor.init_replica(s, torch.Generator().manual_seed(s))
+            critic.init_replica(s, torch.Generator().manual_seed(s))
+        obs = env.obs.reshape(1, -1, CO.obs_dim).expand(actor.pop, -1, -1)
+        assert bool(torch.isfinite(ObsFeatures("rich", CO).flat(obs)).all())
+        assert actor.mean(obs).shape[-1] == CO.act_dim and bool(torch.isfinite(actor.mean(obs)).all())
+        assert bool(torch.isfinite(critic(env.state[None].expand(critic.pop, -1, -1))).all())
+    with pytest.raises(ValueError, match="interference='none'; the env has .* interference='cochannel'"):
+        set_actor().for_env(CO)

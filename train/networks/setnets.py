@@ -71,7 +71,7 @@ class PopSetNet(nn.Module):
 class SetActor(GaussianPolicy):
     """A shared Gaussian policy (P = S members, one per replica) over entity sets: the same network
     drives every UAV at any n_uavs, n_ground and obs_nfz (`for_env` re-reads the layout), at the
-    altitude_mode it was built for."""
+    altitude_mode and interference it was built for."""
 
     shared = True
 
@@ -90,8 +90,10 @@ class SetActor(GaussianPolicy):
         """Read observations of `env_cfg`'s layout from now on (no parameter changes)."""
         features = ObsFeatures("rich", env_cfg)
         if hasattr(self, "features") and features.widths != self.features.widths:
-            raise ValueError(f"this set actor was built for altitude_mode={self.features.cfg.altitude_mode!r}, "
-                             f"the env has altitude_mode={env_cfg.altitude_mode!r}: its inputs and actions differ")
+            built = self.features.cfg
+            raise ValueError(f"this set actor was built for altitude_mode={built.altitude_mode!r}, "
+                             f"interference={built.interference!r}; the env has altitude_mode="
+                             f"{env_cfg.altitude_mode!r}, interference={env_cfg.interference!r}: its inputs differ")
         self.features = features
         self.n_agents, self.obs_dim = env_cfg.n_uavs, env_cfg.obs_dim
         return self
