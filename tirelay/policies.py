@@ -58,17 +58,27 @@ class HeuristicPolicy:
       its mean loss: free space plus the LoS-weighted excess loss (docs/model.md §13).
     - Altitude (altitude_mode="action"): of `alt_levels` altitudes in [alt_min, alt_max],
       the one whose hardest served link has the smallest mean loss, at full climb rate.
+    - Interference (interference="cochannel", docs/model.md §14; `interference_aware`): a
+      UAV's power also drowns its co-channel neighbours' links, so the powers are chosen
+      together: starting from the link budgets, each UAV in turn takes the power of a
+      `power_step_db` grid that maximises what power changes in the reward, w_comm R_comm +
+      w_uav R_uav - w_energy P_energy, predicted at the links' mean losses with the SINR of
+      §14 (the others' powers held), for `power_rounds` passes (best response).
     """
 
     def __init__(self, config: RelayConfig, seed: int = 0, cohesion: float = 0.15,
                  margin_db: float = 6.0, nfz_margin: float = 0.01, kmeans_iters: int = 3,
-                 alt_levels: int = 19) -> None:
+                 alt_levels: int = 19, interference_aware: bool = True, power_step_db: float = 2.0,
+                 power_rounds: int = 2) -> None:
         self.c = config
         self.cohesion = cohesion
         self.margin_db = margin_db
         self.nfz_margin = nfz_margin
         self.kmeans_iters = kmeans_iters
         self.alt_levels = alt_levels
+        self.interference_aware = interference_aware and config.cochannel
+        self.power_rounds = power_rounds
+        self.power_levels = torch.arange(config.power_min_dbm, config.power_max_dbm + 1e-6, power_step_db)
 
     def _fspl_db(self, d_m: torch.Tensor) -> torch.Tensor:
         return 20 * torch.log10(d_m.clamp_min(1.0) / 1000) + 20 * math.log10(self.c.freq_ghz) + FSPL_KM_GHZ_DB
@@ -100,6 +110,65 @@ class HeuristicPolicy:
         worst = torch.where(served[..., None], loss, torch.full_like(loss, -1e9)).amax(2)  # (W, N, L)
         best = levels[worst.argmin(-1)]
         return torch.where(served.any(2), best, alt)
+
+    def _predicted_reward(self, power: torch.Tensor, loss_ug: torch.Tensor, loss_uu: torch.Tensor,
+                          pair_scored: torch.Tensor, alive: torch.Tensor, co: torch.Tensor) -> torch.Tensor:
+        """The reward terms power changes, w_comm R_comm + w_uav R_uav - w_energy P_energy's
+        transmit part, at mean losses: power (..., N) dBm; loss_ug (..., N, M) and loss_uu
+        (..., N, N) in dB; pair_scored (..., N, N) the live pairs R_uav scores by their probability
+        (neither too close nor too far); alive (..., N); co (..., N, N) [u, v]: v interferes with
+        u's links (live, v != u, same channel). -> (...)."""
+        c = self.c
+        rx_ug = power[..., :, None] + c.g_ant_db - loss_ug  # (..., N, M) dBm
+        rx_uu = power[..., :, None] + c.g_ant_db - loss_uu  # (..., N, N) [tx, rx]
+        eye = torch.eye(power.shape[-1], dtype=torch.bool)
+        noise_mw = 10.0 ** (c.noise_dbm / 10.0)
+        i_ug = co.to(rx_ug.dtype) @ 10.0 ** (rx_ug / 10.0)  # [u, g]: sum of R_vg over u's interferers v
+        i_uu = co.to(rx_uu.dtype) @ torch.where(eye, 0.0, 10.0 ** (rx_uu / 10.0))  # a receiver is no interferer
+
+        def prob(rx, interference):
+            sensitivity = torch.sigmoid((rx - c.rssi_th_dbm) / c.rssi_scale_db)
+            sinr = rx - 10.0 * torch.log10(noise_mw + interference)
+            return sensitivity * torch.sigmoid((sinr - c.sinr_th_db) / c.sinr_scale_db)
+
+        p_ug = torch.where(alive[..., :, None], prob(rx_ug, i_ug), 0.0)
+        p_uu = prob(rx_uu, i_uu)
+        p_pair = torch.minimum(p_uu, p_uu.transpose(-1, -2))
+        pairs = (alive[..., :, None] & alive[..., None, :] & ~eye).sum((-1, -2)).clamp_min(1)
+        r_uav = torch.where(pair_scored, p_pair, 0.0).sum((-1, -2)) / pairs  # the part power moves
+        watts = torch.where(alive, 10.0 ** (power / 10.0) / 1000.0, 0.0).sum(-1)
+        energy = c.k_comm_mah_per_w * watts / (c.n_uavs * c.energy_budget_mah)
+        return c.w_comm * p_ug.amax(-2).mean(-1) + c.w_uav * r_uav - c.w_energy * energy
+
+    def _cochannel_power(self, power: torch.Tensor, cap: torch.Tensor, q: torch.Tensor, alt: torch.Tensor,
+                         gp: torch.Tensor, alive: torch.Tensor) -> torch.Tensor:
+        """(W, N) powers by best response on `_predicted_reward` (class docstring), from `power`
+        (the link budgets), each at most `cap`; at the planned positions q (W, N, 2) and altitudes
+        alt (W, N)."""
+        c = self.c
+        W, N = power.shape
+        loss_ug = self._ground_loss_db(torch.cdist(q, gp) * c.area_m, alt[..., None])  # (W, N, M)
+        d_uu = torch.sqrt((torch.cdist(q, q) * c.area_m) ** 2 + (alt[:, :, None] - alt[:, None, :]) ** 2)
+        loss_uu = self._fspl_db(d_uu)
+        live_pair = alive[:, :, None] & alive[:, None, :] & ~torch.eye(N, dtype=torch.bool)
+        pair_scored = live_pair & (d_uu >= c.d_safe_uu_m) & (d_uu <= c.d_max_uu_m)
+        channel = torch.arange(N) % c.n_channels
+        co = live_pair & (channel[:, None] == channel[None, :])[None]  # [w, u, v]: v interferes with u
+        G = len(self.power_levels)
+        # (W, G, ...) copies: candidate g of UAV u in row g
+        loss_ug, loss_uu, pair_scored, co = (x[:, None].expand(W, G, *x.shape[1:]) for x in (loss_ug, loss_uu,
+                                                                                           pair_scored, co))
+        alive_g = alive[:, None].expand(W, G, N)
+        power = torch.minimum(power, cap)
+        for _ in range(self.power_rounds):
+            for u in range(N):
+                trial = power[:, None, :].repeat(1, G, 1)  # (W, G, N)
+                trial[..., u] = torch.minimum(self.power_levels[None, :], cap[:, u:u + 1])
+                score = self._predicted_reward(trial, loss_ug, loss_uu, pair_scored, alive_g, co)  # (W, G)
+                best = score.argmax(1)  # the lowest power among equal scores
+                power = power.clone()
+                power[:, u] = trial[torch.arange(W), best, u]
+        return power
 
     def __call__(self, env, shift: torch.Tensor | None = None) -> torch.Tensor:
         """(W, N, A) actions; `shift` (W, N, A), a residual learner's correction of the plan in
@@ -179,14 +248,16 @@ class HeuristicPolicy:
         else:
             gp_loss = torch.where(served_mask, self._ground_loss_db(gp_h, alt[..., None]), torch.full_like(gp_h, -1e9)).amax(2)
             power = self._budget_power(torch.maximum(gp_loss, self._fspl_db(near_uav)))
-        if shift is not None:
-            power = power + shift[..., 2]
         # never spend faster than the battery can sustain until the episode ends
         steps_left = (c.max_steps - env.t.detach().to("cpu").float()).clamp_min(1.0)[:, None]
         moved_m = (q - uav).norm(dim=2) * c.area_m
         spare = (env.battery_mah.detach().to("cpu") / steps_left - c.e_hover_mah - c.k_move_mah_per_m * moved_m
                  - c.k_climb_mah_per_m * climb_m.clamp_min(0.0))
         sustainable = 10 * torch.log10(spare.clamp_min(1e-6) * 1000 / max(c.k_comm_mah_per_w, 1e-9))
+        if self.interference_aware:
+            power = self._cochannel_power(power, sustainable, q, alt, gp, alive)
+        if shift is not None:
+            power = power + shift[..., 2]
         power = torch.minimum(power, sustainable).clamp(c.power_min_dbm, c.power_max_dbm)
         parts = [move, power[..., None]] + ([climb[..., None]] if c.altitude_control else [])
         return torch.cat(parts, dim=2)
