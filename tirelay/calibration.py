@@ -16,16 +16,62 @@ DISTANCES_M = (250, 500, 1000, 2000, 3000, 5000, 8000)
 ELEVATIONS_DEG = (5, 10, 15, 20, 30, 45, 60, 90)
 ALTITUDES_M = (50, 100, 150, 200, 300, 500)
 ALTITUDE_POWER_DBM = 40
+# interference="cochannel" (docs/model.md §14): the SINR threshold's grid around the config's, and the
+# policies measured at each point, at one shared channel and at a channel per UAV
+SINR_OFFSETS_DB = (-6, -3, 0, 3, 6)
+HOVER_POWERS_DBM = (30, 35, 40, 45)
+INTERFERENCE_POLICIES = (("random", "random", {}),
+                         *((f"hover {p} dBm", "hover", {"power_dbm": float(p)}) for p in HOVER_POWERS_DBM),
+                         ("heuristic, interference-blind", "heuristic", {"interference_aware": False}),
+                         ("heuristic", "heuristic", {}))
 
 
-def evaluate_policy(config: RelayConfig, policy_name: str, worlds: int, steps: int, seed: int, progress=False):
+def evaluate_policy(config: RelayConfig, policy_name: str, worlds: int, steps: int, seed: int, progress=False,
+                    **policy_kwargs):
     """Episode statistics of a built-in policy run for `steps` steps on `worlds` worlds."""
     from tirelay.env import RelayEnv
     from tirelay.policies import make_policy
     from tirelay.rollout import run_policy
 
     env = RelayEnv(config, worlds, seed=seed)
-    return run_policy(env, make_policy(policy_name, config, seed=seed), steps, progress=progress)
+    return run_policy(env, make_policy(policy_name, config, seed=seed, **policy_kwargs), steps, progress=progress)
+
+
+def interference_point(config: RelayConfig, policy_name: str, worlds: int, seed: int, **policy_kwargs) -> dict:
+    """One episode in each of `worlds` worlds: the means of return, coverage, relay connectivity and
+    energy per episode, and of the step's `interference_limited` fraction over every world-step."""
+    from tirelay.env import RelayEnv
+    from tirelay.policies import make_policy
+    from tirelay.rollout import EpisodeCollector
+
+    env = RelayEnv(config, worlds, seed=seed)
+    policy = make_policy(policy_name, config, seed=seed, **policy_kwargs)
+    collector, limited = EpisodeCollector(), 0.0
+    for _ in range(config.max_steps):
+        info = env.step(policy(env)).info
+        collector.add(info)
+        limited += float(info["interference_limited"].double().mean())
+    summary = collector.stats().summary()
+    out = {k: summary[k]["mean"] for k in ("return", "coverage", "connectivity", "energy_mah")}
+    return {**out, "return_ci95": summary["return"]["ci95"], "interference_limited": limited / config.max_steps}
+
+
+def interference_grid(config: RelayConfig, worlds: int, seed: int, progress=None) -> list[dict]:
+    """`interference_point` of every INTERFERENCE_POLICIES entry at n_channels 1 and N (one channel
+    shared by all, one per UAV) and sinr_th_db at config's + SINR_OFFSETS_DB; `progress(row)`
+    after each point."""
+    rows = []
+    for n_channels in sorted({1, config.n_uavs}):
+        for offset in SINR_OFFSETS_DB:
+            th = config.sinr_th_db + offset
+            cfg = config.replace(interference="cochannel", n_channels=n_channels, sinr_th_db=th)
+            for label, name, kwargs in INTERFERENCE_POLICIES:
+                row = {"n_channels": n_channels, "sinr_th_db": th, "policy": label,
+                       **interference_point(cfg, name, worlds, seed, **kwargs)}
+                rows.append(row)
+                if progress:
+                    progress(row)
+    return rows
 
 
 def link_curve(config: RelayConfig, powers_dbm, distances_m, air_to_air=False, samples=20000, seed=0,

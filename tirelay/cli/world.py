@@ -34,9 +34,13 @@ def register(sub, bench_sub) -> None:
                                    "against distance for several powers, and the returns of random, hover "
                                    "and heuristic on the config. With --set channel=a2g also the LoS "
                                    "probability against elevation for every environment preset and the "
-                                   "link probability against altitude.",
+                                   "link probability against altitude. With --set interference=cochannel "
+                                   "also random, hover at several powers and the heuristic (aware of "
+                                   "interference and blind to it) at n_channels 1 and N, for sinr_th_db "
+                                   "around the config's.",
                        epilog="examples:\n  tirelay calibrate\n"
                               "  tirelay calibrate --set channel=a2g --set environment=urban\n"
+                              "  tirelay calibrate --set interference=cochannel --worlds 256\n"
                               "  tirelay calibrate --set channel=a2g --set altitude_mode=action --worlds 256",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--worlds", type=positive_count, default=1024,
@@ -142,10 +146,36 @@ def _cmd_calibrate(args) -> int:
     print()
     print(f"heuristic leads the better of random/hover by {lead:.1f} return ({100 * lead / abs(best_floor):.0f}%): "
           f"{'not degenerate' if ok else 'WARNING: heuristic does not clearly win'}")
+    extra = {"interference": _print_interference_grid(config, args)} if config.cochannel else {}
     write_json(args.json, {"config": config.to_dict(), "link_probability": {
         "powers_dbm": powers, "distances_m": dists, "air_ground": curves, **channel},
-        "policies": summaries, "heuristic_lead": lead, "heuristic_clearly_wins": bool(ok)})
+        "policies": summaries, "heuristic_lead": lead, "heuristic_clearly_wins": bool(ok), **extra})
     return 0 if ok else 1
+
+
+def _print_interference_grid(config, args) -> list[dict]:
+    """The §14 calibration (docs/model-notes.md): one table per n_channels, a row per policy, a
+    column per sinr_th_db; each cell the return and coverage / relay connectivity."""
+    from tirelay.calibration import INTERFERENCE_POLICIES, interference_grid
+    from tirelay.tables import format_table
+
+    print()
+    rows = interference_grid(config, args.worlds, args.seed,
+                             progress=lambda r: print(f"  n_channels {r['n_channels']}, sinr_th {r['sinr_th_db']:g} dB, "
+                                                      f"{r['policy']}: return {r['return']:.1f}", flush=True))
+    ths = sorted({r["sinr_th_db"] for r in rows})
+    for n_channels in sorted({r["n_channels"] for r in rows}):
+        at = {(r["policy"], r["sinr_th_db"]): r for r in rows if r["n_channels"] == n_channels}
+        shared = "every UAV on one channel" if n_channels == 1 else "a channel per UAV"
+        print(f"\nco-channel interference, n_channels = {n_channels} ({shared}): return, coverage / relay "
+              f"connectivity by sinr_th_db; one episode in each of {args.worlds} worlds")
+        header = ["policy \\ sinr_th"] + [f"{t:g} dB" + (" (config)" if t == config.sinr_th_db else "") for t in ths]
+        table = [[label] + [f"{at[label, t]['return']:.1f}  {at[label, t]['coverage']:.2f} / "
+                            f"{at[label, t]['connectivity']:.2f}" for t in ths] for label, _, _ in INTERFERENCE_POLICIES]
+        table.append(["links interference-limited, heuristic"]
+                     + [f"{at['heuristic', t]['interference_limited']:.2f}" for t in ths])
+        print(format_table(header, table))
+    return rows
 
 
 def _cmd_bench_env(args) -> int:
