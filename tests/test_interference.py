@@ -175,6 +175,37 @@ def test_the_sinr_matches_a_hand_computation_on_a_hand_built_geometry():
             assert float(info["p_uu"][0, u, v]) == pytest.approx(want, rel=1e-5, abs=1e-30)
 
 
+def test_each_links_flag_says_whether_its_sinr_factor_is_below_its_sensitivity_factor():
+    # the geometry above on one channel; a pair takes the flag of its weaker direction
+    uav_xy = np.array([[0.50, 0.52], [0.53, 0.50], [0.47, 0.47]], np.float32)
+    power = [20.0, 35.0, 10.0]
+    cfg = RelayConfig(interference="cochannel", n_uavs=3, n_ground=1, n_nfz=0)
+    info = still_world(cfg, uav_xy, np.array([[0.5, 0.5]], np.float32), seed=11).step(hover(cfg, power)).info
+    key, xy = rng.world_key(11, 0, 0, 1), uav_xy.astype(np.float64)
+    rssi = hand_rssi_ug(cfg, key, xy, np.array([[0.5, 0.5]]), power)[:, 0]
+    rx = 10.0 ** (rssi / 10.0)
+    for u in range(3):
+        sinr = 10 * math.log10(rx[u] / (NOISE_MW + sum(rx[v] for v in range(3) if v != u)))
+        assert bool(info["limited_ug"][0, u, 0]) == (sigmoid(sinr / 2.0) < sigmoid((rssi[u] + 75.0) / 4.0))
+    assert float(info["interference_limited"][0]) == pytest.approx(float(info["limited_ug"][0].float().mean()))
+    rssi_uu = hand_rssi_uu(cfg, key, xy, power)
+    rx_uu = 10.0 ** (rssi_uu / 10.0)
+
+    def direction(u, v):  # (probability, limited) of u -> v
+        sinr = 10 * math.log10(rx_uu[u, v] / (NOISE_MW + sum(rx_uu[w, v] for w in range(3) if w not in (u, v))))
+        sensitivity, factor = sigmoid((rssi_uu[u, v] + 75.0) / 4.0), sigmoid(sinr / 2.0)
+        return sensitivity * factor, factor < sensitivity
+
+    seen = set()
+    for u, v in [(0, 1), (0, 2), (1, 2)]:
+        (p_uv, lim_uv), (p_vu, lim_vu) = direction(u, v), direction(v, u)
+        want = lim_uv if p_uv <= p_vu else lim_vu
+        assert bool(info["limited_uu"][0, u, v]) == bool(info["limited_uu"][0, v, u]) == want
+        seen |= {lim_uv, lim_vu}
+    assert seen == {True, False}  # both kinds of direction occur here
+    assert not info["limited_uu"][0].diagonal().any()
+
+
 def test_more_power_covers_your_gp_and_drowns_your_neighbours():
     uav_xy = np.array([[0.50, 0.52], [0.55, 0.50]], np.float32)
     gp_xy = np.array([[0.5, 0.5], [0.56, 0.5]], np.float32)
@@ -191,6 +222,7 @@ def test_interference_off_reports_zero_sinr_and_no_limited_links():
     env = RelayEnv(RelayConfig(), 2, seed=0)
     info = env.step(torch.tensor([0.0, 0.0, 30.0]).expand(2, 3, 3).contiguous()).info
     assert info["sinr_db"].tolist() == [0.0, 0.0] and info["interference_limited"].tolist() == [0.0, 0.0]
+    assert not info["limited_ug"].any() and not info["limited_uu"].any()
 
 
 # ------------------------------------------------------------------ layout and info
