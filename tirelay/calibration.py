@@ -78,8 +78,9 @@ def link_curve(config: RelayConfig, powers_dbm, distances_m, air_to_air=False, s
                altitude_m: float | None = None):
     """Mean link probability over the channel's draws (shadowing, fading and, with
     channel="a2g", LoS/NLoS) for each (power, horizontal distance), at `altitude_m`
-    (default uav_altitude_m)."""
-    from tirelay.reference_parts import elevation_deg, fspl_db, link_prob, los_probability
+    (default uav_altitude_m). With interference="cochannel", of a link no other UAV shares a
+    channel with: its SINR factor is that of the noise floor alone (docs/model.md §14)."""
+    from tirelay.reference_parts import elevation_deg, fspl_db, link_prob, los_probability, sinr_db, sinr_factor
 
     rng = np.random.default_rng(seed)
     alt = config.uav_altitude_m if altitude_m is None else altitude_m
@@ -101,7 +102,10 @@ def link_curve(config: RelayConfig, powers_dbm, distances_m, air_to_air=False, s
             else:
                 loss = fspl + (config.sigma_aa_db if air_to_air else config.sigma_ag_db) * z + ray
             rssi = p + config.g_ant_db - loss
-            row.append(float(link_prob(rssi, config.rssi_th_dbm, config.rssi_scale_db).mean()))
+            prob = link_prob(rssi, config.rssi_th_dbm, config.rssi_scale_db)
+            if config.cochannel:
+                prob = prob * sinr_factor(sinr_db(rssi, 0.0, config.noise_dbm), config.sinr_th_db, config.sinr_scale_db)
+            row.append(float(prob.mean()))
         out.append(row)
     return out
 

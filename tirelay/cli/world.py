@@ -112,8 +112,9 @@ def _cmd_calibrate(args) -> int:
     curves = link_curve(config, powers, dists)
     a2g = config.channel == "a2g"
     draws = f"LoS/NLoS, shadowing and fading, {config.environment}" if a2g else "shadowing and Rayleigh fading"
+    alone = ", no co-channel interferer (SINR over the noise floor)" if config.cochannel else ""
     print(f"mean air-ground link probability (over {draws}) by transmit power and horizontal distance, "
-          f"at {config.uav_altitude_m:g} m")
+          f"at {config.uav_altitude_m:g} m{alone}")
     print(format_table(["power \\ dist"] + [f"{d} m" for d in dists],
                        [[f"{p} dBm"] + [f"{v:.2f}" for v in row] for p, row in zip(powers, curves)]))
     print()
