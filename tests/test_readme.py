@@ -112,8 +112,8 @@ def test_nothing_points_at_the_internal_model_contract():
 @pytest.mark.parametrize("lang,code", snippet_blocks(), ids=lambda x: x.split("\n")[0][:40])
 def test_a_readme_snippet_runs_as_written(lang, code, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    needs = {"stable_baselines3": "stable_baselines3", "torchrl": "torchrl", "RecordVideo": "moviepy",
-             "tensorboard": "tensorboard"}
+    needs = {"stable_baselines3": "stable_baselines3", "torchrl": "torchrl", "benchmarl": "benchmarl",
+             "RecordVideo": "moviepy", "tensorboard": "tensorboard"}
     for word, module in needs.items():
         if word in code:
             pytest.importorskip(module)
